@@ -552,13 +552,24 @@ class _CEngine:
     """MuJoCo C stepped by ``mujoco.batch.Batch`` (C++ threads), behind ``jax.pure_callback``.
 
     The callback receives the whole batch (``vmap_method="broadcast_all"`` tiles every
-    argument to the batch shape; leading batch dims of nested vmaps are flattened). The
-    state goes into the rows of one persistent ``mujoco.batch.Batch`` with vectorised numpy
-    writes, ``params`` into its per-simulation model fields (``Batch.expand``), and one
-    ``Batch.step(nstep=substeps)`` runs every env's substeps on ``nthread`` C++ threads
-    without the GIL; the observables come back as ``[n, ...]`` arrays. There is no Python
-    work per env or per substep, so the rate scales with the cores (the GIL is held only
-    between calls).
+    argument to the batch shape; leading batch dims of nested vmaps are flattened), so the
+    host work of a call is a fixed number of vectorised numpy operations, whatever the batch
+    size, and one ``Batch.step(nstep=substeps)`` runs every env's substeps on ``nthread`` C++
+    threads without the GIL. Everything outside that step is serial and limits the scaling
+    with the cores, so the call moves few, large arrays:
+
+    * In: the state fields are packed on the JAX side into one ``[n, nin]`` row per env
+      (``time, qpos, qvel, act, history, qacc_warmstart, ctrl`` then ``mocap_pos,
+      mocap_quat``), which are two contiguous column ranges of the ``mjSTATE_INTEGRATION``
+      rows of the ``Batch``: two strided numpy writes. The other integration components
+      (``qfrc_applied, xfrc_applied, eq_active`` at their defaults) are written once when
+      the ``Batch`` is made, since ``mj_step`` never changes them; ``userdata`` and
+      ``plugin_state``, which a step may change, are rewritten every call. ``params`` go into
+      the per-simulation model fields (``Batch.expand``).
+    * Out: ``small [n, nout]`` (``time, qpos, qvel, act, history, qacc_warmstart`` -- the
+      leading columns of the rows after the step -- then ``qacc`` and ``sensordata``),
+      ``site_xpos``, ``site_xmat`` and ``contacts``; the JAX side slices ``small`` and
+      computes ``diverged`` with the same function as the MJX engine.
 
     Contacts: with contact groups, the substeps run through ``Batch.rollout`` recording
     ``ncon`` after each substep (still in C++). Envs whose substeps all had ``ncon == 0``
@@ -568,21 +579,11 @@ class _CEngine:
     ``MjData`` per env, so the replay sees the very same contacts.
     """
 
-    # (mjtState component, PhysicsState field), the state a call reads
-    _COMPONENTS = (
-        (mujoco.mjtState.mjSTATE_TIME, "time"),
-        (mujoco.mjtState.mjSTATE_QPOS, "qpos"),
-        (mujoco.mjtState.mjSTATE_QVEL, "qvel"),
-        (mujoco.mjtState.mjSTATE_ACT, "act"),
-        (mujoco.mjtState.mjSTATE_HISTORY, "history"),
-        (mujoco.mjtState.mjSTATE_WARMSTART, "qacc_warmstart"),
-        (mujoco.mjtState.mjSTATE_CTRL, "ctrl"),
-        (mujoco.mjtState.mjSTATE_MOCAP_POS, "mocap_pos"),
-        (mujoco.mjtState.mjSTATE_MOCAP_QUAT, "mocap_quat"),
-    )
-    _OUT_STATE = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart")
-    """The state fields a step changes (ctrl and mocap are inputs only)."""
-    _DERIVED = ("site_xpos", "site_xmat", "sensordata", "qacc")
+    _IN = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart", "ctrl",
+           "mocap_pos", "mocap_quat")
+    """Packed input row, in ``mjSTATE_INTEGRATION`` order."""
+    _OUT = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart", "qacc", "sensordata")
+    """Packed ``small`` output row; the first six are the leading integration components."""
 
     def __init__(self, model: Model, nthread: int):
         self._model = model
@@ -594,10 +595,21 @@ class _CEngine:
         self._base = {name: np.array(getattr(m, name)) for name in PARAM_FIELDS}
         self._replay = mujoco.MjData(m)  # the contact replay's data (one batch at a time)
         self._replay_model = copy.copy(m)  # the replay's model, params written per env
-        d0 = mujoco.MjData(m)
         self._spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._row0 = np.empty(mujoco.mj_stateSize(m, self._spec))
-        mujoco.mj_getState(m, d0, self._row0, self._spec)  # defaults of the other components
+        # defaults of the components the state does not carry
+        mujoco.mj_getState(m, mujoco.MjData(m), self._row0, self._spec)
+        s = mujoco.mjtState
+
+        def offset(bit):  # components are stored in the order of their bits
+            return mujoco.mj_stateSize(m, self._spec & (int(bit) - 1))
+
+        # [0, ctrl) = time .. qacc_warmstart, [ctrl, in_a) = ctrl, [mocap, mocap_end) = mocap
+        self._ctrl_at = offset(s.mjSTATE_CTRL)
+        self._in_a = self._ctrl_at + m.nu
+        self._mocap = (offset(s.mjSTATE_MOCAP_POS), offset(s.mjSTATE_MOCAP_QUAT) + 4 * m.nmocap)
+        mutable = offset(s.mjSTATE_USERDATA)
+        self._mutable = (mutable, mutable + m.nuserdata + mujoco.mj_stateSize(m, s.mjSTATE_PLUGIN))
         self._batch = None  # mujoco.batch.Batch, grown to the largest batch seen
         self._expanded: set = set()
         self._lock = threading.Lock()
@@ -606,28 +618,44 @@ class _CEngine:
             "time": (), "qpos": (m.nq,), "qvel": (m.nv,), "act": (m.na,),
             "history": (model.nhistory,), "qacc_warmstart": (m.nv,), "ctrl": (m.nu,),
             "mocap_pos": (m.nmocap, 3), "mocap_quat": (m.nmocap, 4),
-            "site_xpos": (m.nsite, 3), "site_xmat": (m.nsite, 3, 3),
-            "sensordata": (m.nsensordata,), "qacc": (m.nv,),
+            "qacc": (m.nv,), "sensordata": (m.nsensordata,),
         }
+        self._nin = sum(math.prod(self._shapes[f]) for f in self._IN)
+        if self._nin != self._in_a + self._mocap[1] - self._mocap[0]:
+            raise AssertionError("C engine: unexpected mjSTATE_INTEGRATION layout")
+        self._slices, at = {}, 0
+        for f in self._OUT:
+            size = math.prod(self._shapes[f])
+            self._slices[f] = (at, at + size)
+            at += size
+        self._nout = at
 
     def run(self, state: PhysicsState, substeps: int) -> PhysicsState:
-        dt = self._model._dtype
-        g = self._model.ngroups
-        outs = {f: jax.ShapeDtypeStruct(self._shapes[f], dt) for f in self._OUT_STATE}
-        outs.update(
-            {f: jax.ShapeDtypeStruct(self._shapes[f], dt) for f in self._DERIVED if f != "qacc"},
-            contacts=jax.ShapeDtypeStruct((g, g), bool),
-            diverged=jax.ShapeDtypeStruct((), bool),
-        )
+        model, dt, g = self._model, self._model._dtype, self._model.ngroups
+        nsite = model.nsite
+        packed = jnp.concatenate([jnp.ravel(getattr(state, f)).astype(dt) for f in self._IN])
         names = tuple(sorted(state.params))
-        args = [getattr(state, f).astype(dt) for _, f in self._COMPONENTS]
-        args += [state.params[n] for n in names]
+        outs = (
+            jax.ShapeDtypeStruct((self._nout,), dt),
+            jax.ShapeDtypeStruct((nsite, 3), dt),
+            jax.ShapeDtypeStruct((nsite, 3, 3), dt),
+            jax.ShapeDtypeStruct((g, g), bool),
+        )
 
         def callback(*arrays):
             return self._host(substeps, names, np.dtype(dt), *arrays)
 
-        res = jax.pure_callback(callback, outs, *args, vmap_method="broadcast_all")
-        return state.replace(**res)
+        small, site_xpos, site_xmat, contacts = jax.pure_callback(
+            callback, outs, packed, *[state.params[n] for n in names],
+            vmap_method="broadcast_all",
+        )
+        f = {k: small[lo:hi].reshape(self._shapes[k]) for k, (lo, hi) in self._slices.items()}
+        return state.replace(
+            time=f["time"], qpos=f["qpos"], qvel=f["qvel"], act=f["act"],
+            history=f["history"], qacc_warmstart=f["qacc_warmstart"],
+            site_xpos=site_xpos, site_xmat=site_xmat, sensordata=f["sensordata"],
+            contacts=contacts, diverged=model._diverged(f["qpos"], f["qvel"], f["qacc"]),
+        )
 
     # --- host side ------------------------------------------------------------------------
 
@@ -637,32 +665,33 @@ class _CEngine:
         if self._batch is None or self._batch.nsim < n:
             nsim = max(n, 2 * self._batch.nsim if self._batch is not None else 1)
             self._batch = mjbatch.Batch(self._m, nsim=nsim, nthread=self._nthread)
+            self._batch.state[:] = self._row0  # the components no call writes
             self._expanded = set()
-            for field in self._DERIVED + ("ncon",):  # outputs are copied only once bound
-                self._batch.bind(field)
+            for field in ("qacc", "sensordata", "site_xpos", "site_xmat", "ncon"):
+                self._batch.bind(field)  # outputs are copied only once bound
         return self._batch
 
-    def _host(self, substeps, names, dtype, *arrays):
-        ncomp = len(self._COMPONENTS)
-        lead = np.shape(arrays[1])[:-1]  # qpos is [*batch, nq]
+    def _host(self, substeps, names, dtype, packed, *params_in):
+        lead = np.shape(packed)[:-1]
         n = math.prod(lead)
         g = self._member.shape[1]
+        packed = np.reshape(packed, (n, self._nin))
+        a, (m0, m1), (u0, u1) = self._in_a, self._mocap, self._mutable
         with self._lock:  # one batch at a time: the Batch is shared
             b = self._get_batch(n)
             ids = None if n == b.nsim else np.arange(n, dtype=np.int32)
             rows = b.state
-            rows[:n] = self._row0
-            for (_, field), a in zip(self._COMPONENTS, arrays[:ncomp]):
-                b.bind(field)[:n] = np.reshape(a, (n,) + self._shapes[field])
-            start = rows[:n].copy() if g else None  # for the contact replay
+            rows[:n, :a] = packed[:, :a]
+            rows[:n, m0:m1] = packed[:, a:]
+            if u1 > u0:
+                rows[:n, u0:u1] = self._row0[u0:u1]
             params = {}
-            for name, a in zip(names, arrays[ncomp:]):
-                params[name] = np.reshape(a, (n,) + self._base[name].shape)
+            for name, p in zip(names, params_in):
+                params[name] = np.reshape(p, (n,) + self._base[name].shape)
                 b.expand(name)[:n] = params[name]
             for name in self._expanded - set(names):  # fields a previous call overrode
                 b.expand(name)[:n] = self._base[name]
             self._expanded |= set(names)
-            contacts = np.zeros((n, g, g), bool)
             if substeps == 0:
                 b.forward(ids)
                 if g:
@@ -672,32 +701,38 @@ class _CEngine:
                 touched = np.flatnonzero((ncon > 0).any(axis=1))
             else:
                 b.step(ids, nstep=substeps)
-            out = {f: np.array(b.bind(f)[:n], dtype) for f in self._OUT_STATE}
-            derived = {f: b.bind(f)[:n].reshape((n,) + self._shapes[f]) for f in self._DERIVED}
-            out.update({f: derived[f].astype(dtype) for f in self._DERIVED if f != "qacc"})
-            if g and len(touched):
-                self._replay_contacts(touched, start, params, substeps, contacts)
-            qpos, qvel, qacc = b.bind("qpos")[:n], b.bind("qvel")[:n], derived["qacc"]
-            with np.errstate(over="ignore", invalid="ignore"):  # diverged envs hold inf/NaN
-                ok = (
-                    np.isfinite(qpos).all(1) & np.isfinite(qvel).all(1)
-                    & np.isfinite(qacc).all(1)
-                    & (np.abs(qpos) <= MJMAXVAL).all(1) & (np.abs(qvel) <= MJMAXVAL).all(1)
-                    & (np.abs(qacc) <= self._model.qacc_limit).all(1)
+            with np.errstate(over="ignore", invalid="ignore"):  # diverged envs: inf/NaN
+                small = np.concatenate(
+                    (rows[:n, : self._ctrl_at], b.bind("qacc")[:n], b.bind("sensordata")[:n]),
+                    axis=1, dtype=dtype,
                 )
-        out["contacts"] = contacts
-        out["diverged"] = ~ok
-        return {k: v.reshape(lead + v.shape[1:]) for k, v in out.items()}
+                site_xpos = b.bind("site_xpos")[:n].astype(dtype)
+                site_xmat = b.bind("site_xmat")[:n].astype(dtype)
+        contacts = np.zeros((n, g, g), bool)
+        if g and len(touched):
+            start = np.tile(self._row0, (len(touched), 1))
+            start[:, :a] = packed[touched, :a]
+            start[:, m0:m1] = packed[touched, a:]
+            self._replay_contacts(touched, start, params, substeps, contacts)
+        return (
+            small.reshape(lead + (self._nout,)),
+            site_xpos.reshape(lead + (-1, 3)),
+            site_xmat.reshape(lead + (-1, 3, 3)),
+            contacts.reshape(lead + (g, g)),
+        )
 
     def _replay_contacts(self, envs, start, params, substeps, contacts):
-        """Contact matrices of ``envs`` by re-running their substeps one at a time."""
+        """Contact matrices of ``envs`` by re-running their substeps one at a time.
+
+        ``start[k]`` is the ``mjSTATE_INTEGRATION`` row of ``envs[k]`` before the call.
+        """
         m, d, member = self._replay_model, self._replay, self._member
         for name, base in self._base.items():
             getattr(m, name)[...] = base
-        for b in envs:
+        for k, b in enumerate(envs):
             for name, value in params.items():
                 getattr(m, name)[...] = value[b]
-            mujoco.mj_setState(m, d, start[b], self._spec)
+            mujoco.mj_setState(m, d, start[k], self._spec)
             hits = []
             for _ in range(max(substeps, 1)):
                 if substeps == 0:
