@@ -9,6 +9,16 @@ insert costs the written rows, never a copy of the whole buffer. Transitions fla
 Observations may be stored in a compact float dtype (``bfloat16`` or ``float16``); they are cast
 back to float32 when sampled. The replay buffer of the thesis holds 10^6 transitions
 (Sec. 3.5.2).
+
+Over several devices the rows are split into D contiguous blocks, one per device (row r on
+device ``r // (capacity / D)``), and `insert` and `sample` run inside ``jax.shard_map`` with the
+mesh axis as ``axis_name``. They keep the one-device semantics exactly: the ring position of a
+transition and the sampled row indices are global, so D devices store and draw the same rows as
+one. `insert` all-gathers the new transitions (``num_envs`` rows) and each device writes those
+that land in its block; `sample` draws the global indices on every device (same key), each
+device reads the rows it holds (zeros elsewhere) and a reduce-scatter (``psum_scatter``) hands
+each device its 1/D slice of the minibatch. Communication per epoch is ``num_envs`` plus
+``grad_updates x batch_size`` rows, never the buffer.
 """
 
 from __future__ import annotations
@@ -97,7 +107,12 @@ def finite_rows(batch: Transition) -> jax.Array:
     return jnp.logical_and.reduce(jnp.stack(flags), axis=0)
 
 
-def insert(buffer: ReplayBuffer, batch: Transition, valid: jax.Array | None = None) -> ReplayBuffer:
+def insert(
+    buffer: ReplayBuffer,
+    batch: Transition,
+    valid: jax.Array | None = None,
+    axis_name: str | None = None,
+) -> ReplayBuffer:
     """Write the rows of ``batch`` with ``valid`` set at the ring's write position.
 
     Valid rows are packed in order (row k of the valid ones goes to ``(write + k) % capacity``);
@@ -105,27 +120,40 @@ def insert(buffer: ReplayBuffer, batch: Transition, valid: jax.Array | None = No
     ``capacity`` are kept, so every written index is unique and the result is deterministic.
 
     Args:
-        buffer: the ring.
-        batch: transitions with leading dimension B (observations in any float dtype).
+        buffer: the ring (inside ``shard_map``: this device's block of rows; ``write`` and
+            ``size`` are global and the same on every device).
+        batch: transitions with leading dimension B (observations in any float dtype); inside
+            ``shard_map`` this device's B / D rows, in global row order over the devices.
         valid: ``[B]`` bool; default: `finite_rows` (non-finite transitions never enter).
+        axis_name: the mesh axis the rows are split along when called inside ``shard_map``;
+            None for an unsplit buffer.
 
     Returns:
-        The updated buffer.
+        The updated buffer (this device's block inside ``shard_map``).
     """
     if valid is None:
         valid = finite_rows(batch)
-    capacity = buffer.capacity
+    batch = jax.tree.map(lambda rows, store: rows.astype(store.dtype), batch, buffer.data)
+    local_capacity = buffer.capacity
+    offset = 0
+    capacity = local_capacity
+    if axis_name is not None:
+        batch = jax.tree.map(lambda x: jax.lax.all_gather(x, axis_name, tiled=True), batch)
+        valid = jax.lax.all_gather(valid, axis_name, tiled=True)
+        offset = jax.lax.axis_index(axis_name) * local_capacity
+        capacity = local_capacity * jax.lax.axis_size(axis_name)
     valid = valid.astype(jnp.int32)
     rank = jnp.cumsum(valid) - 1
     n_new = jnp.sum(valid)
     keep = (valid > 0) & (rank >= n_new - capacity)
-    # Dropped rows get distinct out-of-range indices so the scatter's indices stay unique.
-    index = jnp.where(
-        keep, (buffer.write + rank) % capacity, capacity + jnp.arange(valid.shape[0])
-    )
+    index = (buffer.write + rank) % capacity - offset
+    keep = keep & (index >= 0) & (index < local_capacity)
+    # Dropped rows (and those of other devices' blocks) get distinct out-of-range indices so
+    # the scatter's indices stay unique.
+    index = jnp.where(keep, index, local_capacity + jnp.arange(valid.shape[0]))
 
     def write(store: jax.Array, rows: jax.Array) -> jax.Array:
-        return store.at[index].set(rows.astype(store.dtype), mode="drop", unique_indices=True)
+        return store.at[index].set(rows, mode="drop", unique_indices=True)
 
     data = jax.tree.map(write, buffer.data, batch)
     return ReplayBuffer(
@@ -135,13 +163,45 @@ def insert(buffer: ReplayBuffer, batch: Transition, valid: jax.Array | None = No
     )
 
 
-def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
-    """``batch_size`` transitions drawn uniformly with replacement from the valid rows.
+def sample(
+    buffer: ReplayBuffer,
+    key: jax.Array,
+    batch_size: int | tuple[int, ...],
+    axis_name: str | None = None,
+) -> Transition:
+    """Transitions drawn uniformly with replacement from the valid rows.
 
     Observations are returned as float32. Sampling an empty buffer returns row 0 (zeros); the
     trainer only samples once ``learning_starts`` transitions are in.
+
+    Args:
+        buffer: the ring (inside ``shard_map``: this device's block of rows).
+        key: PRNG key (the same on every device inside ``shard_map``).
+        batch_size: B, or a shape ``(..., B)``; the indices are drawn as one flat vector of
+            ``prod(shape)`` and reshaped, so ``(G, B)`` holds the same rows as ``G * B``.
+        axis_name: the mesh axis the rows are split along when called inside ``shard_map``;
+            the result then is this device's slice ``[..., B / D]`` of the last axis.
+
+    Returns:
+        `Transition` with leading shape ``batch_size`` (``[..., B / D]`` per device inside
+        ``shard_map``).
     """
-    index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
-    rows = jax.tree.map(lambda x: jnp.take(x, index, axis=0), buffer.data)
+    shape = (batch_size,) if isinstance(batch_size, (int, np.integer)) else tuple(batch_size)
+    index = jax.random.randint(key, (int(np.prod(shape)),), 0, jnp.maximum(buffer.size, 1))
+    index = index.reshape(shape)
     f32 = jnp.float32
-    return rows.replace(obs=rows.obs.astype(f32), next_obs=rows.next_obs.astype(f32))
+    if axis_name is None:
+        rows = jax.tree.map(lambda x: jnp.take(x, index, axis=0), buffer.data)
+        return rows.replace(obs=rows.obs.astype(f32), next_obs=rows.next_obs.astype(f32))
+    local = index - jax.lax.axis_index(axis_name) * buffer.capacity
+    here = (local >= 0) & (local < buffer.capacity)
+    local = jnp.where(here, local, 0)
+
+    def read(x: jax.Array) -> jax.Array:
+        rows = jnp.take(x, local, axis=0).astype(f32)
+        rows = jnp.where(here.reshape(here.shape + (1,) * (rows.ndim - here.ndim)), rows, 0.0)
+        # Exactly one device holds each row: the sum is that row (x + 0 is exact).
+        return jax.lax.psum_scatter(rows, axis_name, scatter_dimension=len(shape) - 1,
+                                    tiled=True)
+
+    return jax.tree.map(read, buffer.data)

@@ -22,6 +22,16 @@ own reset. Their ``obs`` after ``done`` belongs to the new episode, so the store
 ``info["next_obs"]`` when the env provides it; otherwise the critic loss ignores their truncated
 transitions. A transition with a non-finite value, or with ``info["valid"] == 0``, is never
 stored, and its episode is not counted.
+
+Devices: the same program runs on 1..D devices of a 1-D mesh (`mjxassembly.sharding`; ``devices``
+of `train` / `Trainer` restricts D). The env batch, the per-env counters and the replay buffer's
+rows are split over the devices, the networks, optimiser states and the hook's state are
+replicated, and each minibatch is split along its batch axis, so every device computes the
+gradients of its slice and XLA's partitioner all-reduces them (the mean over the global
+minibatch). Random numbers are drawn for the global batch (actions, resets, minibatch indices),
+and the buffer keeps its global ring order (`mjxassembly.sac.buffer`), so D devices compute the
+one-device result up to the summation order of the batch reductions. ``num_envs``,
+``buffer_size``, ``batch_size`` and ``num_eval_envs`` must be divisible by D.
 """
 
 from __future__ import annotations
@@ -40,7 +50,9 @@ import numpy as np
 import optax
 from brax.envs.base import Env, State
 from brax.envs.wrappers.training import AutoResetWrapper
+from jax.sharding import PartitionSpec as P
 
+from mjxassembly import sharding
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
 from mjxassembly.sac.networks import Params, SACNetworks, make_networks, sample_squashed
@@ -376,10 +388,29 @@ class Trainer:
 
     Use `train` unless you need the pieces: ``init(key) -> TrainingState``,
     ``run_chunk(state, n) -> (state, metrics)`` (donates ``state``),
-    ``evaluate(actor_params, key, extra=()) -> metrics``.
+    ``evaluate(actor_params, key, extra=()) -> metrics``, ``place(state)`` (lay a state, e.g.
+    a restored one, out over this trainer's devices).
+
+    Args:
+        env, config, hook: as for `train`.
+        devices: number of devices to split the batch over (the first ones of
+            ``jax.devices()``); None: all of them.
+
+    Raises:
+        ValueError: ``num_envs``, ``buffer_size``, ``batch_size`` or ``num_eval_envs`` is not
+            divisible by the device count.
     """
 
-    def __init__(self, env: Env, config: SACConfig, hook: EpisodeHook | None = None):
+    def __init__(
+        self, env: Env, config: SACConfig, hook: EpisodeHook | None = None,
+        devices: int | None = None,
+    ):
+        self.mesh = sharding.data_mesh(devices)
+        for name in ("num_envs", "buffer_size", "batch_size", "num_eval_envs"):
+            sharding.check_divisible(
+                f"SACConfig.{name}", getattr(config, name), self.mesh,
+                "pass devices (train.py --devices) to use fewer devices",
+            )
         obs_size = env.observation_size
         if not isinstance(obs_size, (int, np.integer)):
             raise ValueError(
@@ -404,10 +435,40 @@ class Trainer:
         probe = jax.eval_shape(env.reset, jax.ShapeDtypeStruct((2,), jnp.uint32))
         self.has_success = "success" in probe.metrics
         self._vstep = jax.vmap(env.step)
-        self.init = jax.jit(self._init)
-        self._chunk_jit = jax.jit(self._chunk, static_argnums=1, donate_argnums=0)
+        self.state_sharding = self._state_sharding()
+        self.init = jax.jit(self._init, out_shardings=self.state_sharding)
         self._compiled: dict[int, Any] = {}
-        self.evaluate = jax.jit(self._evaluate)
+        self.evaluate = jax.jit(self._evaluate, out_shardings=sharding.replicated(self.mesh))
+        split, whole = P(sharding.DATA_AXIS), P()
+        rows = replay.ReplayBuffer(data=split, write=whole, size=whole)
+        shape = (config.grad_updates_per_step, config.batch_size)
+        # write and size come from the all-gathered valid flags, so they are the same on every
+        # device; the replication checker cannot see that through all_gather.
+        self._insert = jax.shard_map(
+            functools.partial(replay.insert, axis_name=sharding.DATA_AXIS), mesh=self.mesh,
+            in_specs=(rows, split, split), out_specs=rows, check_vma=False,
+        )
+        self._sample = jax.shard_map(
+            functools.partial(replay.sample, batch_size=shape, axis_name=sharding.DATA_AXIS),
+            mesh=self.mesh, in_specs=(rows, whole), out_specs=P(None, sharding.DATA_AXIS),
+        )
+
+    def _state_sharding(self) -> TrainingState:
+        """`TrainingState` of shardings: env batch, per-env counters and buffer rows split over
+        the devices; everything else (networks, optimisers, hook state, counters) replicated."""
+        shapes = jax.eval_shape(self._init, jax.ShapeDtypeStruct((2,), jnp.uint32))
+        split, whole = sharding.batch_sharding(self.mesh), sharding.replicated(self.mesh)
+        out = jax.tree.map(lambda _: whole, shapes)
+        return out.replace(
+            buffer=out.buffer.replace(data=jax.tree.map(lambda _: split, shapes.buffer.data)),
+            env_state=jax.tree.map(lambda _: split, shapes.env_state),
+            episode_return=split,
+            episode_length=split,
+        )
+
+    def place(self, state: TrainingState) -> TrainingState:
+        """``state`` laid out over this trainer's devices (a no-op for one from `init`)."""
+        return jax.device_put(state, self.state_sharding)
 
     # ----- state -----------------------------------------------------------------------------
 
@@ -528,7 +589,7 @@ class Trainer:
         valid = replay.finite_rows(transition)
         if "valid" in nxt.info:  # the env flags transitions that are not (e.g. diverged physics)
             valid = valid & (nxt.info["valid"] > 0)
-        buffer = replay.insert(s.buffer, transition, valid)
+        buffer = self._insert(s.buffer, transition, valid)
 
         # Episode bookkeeping; envs with non-finite transitions are reset and not counted.
         returns = s.episode_return + nxt.reward
@@ -566,13 +627,11 @@ class Trainer:
         do_update = buffer.size >= jnp.maximum(c.learning_starts, 1)
 
         def updates(carry):
-            # All G minibatches in one gather (fewer, larger kernels than one per step).
+            # All G minibatches [G, B] in one gather (fewer, larger kernels than one per step),
+            # each split over the devices along B.
             key_sample, key_steps = jax.random.split(key_update)
-            g, b = c.grad_updates_per_step, c.batch_size
-            batches = jax.tree.map(
-                lambda x: x.reshape((g, b) + x.shape[1:]), replay.sample(buffer, key_sample, g * b)
-            )
-            keys = jax.random.split(key_steps, g)
+            batches = self._sample(buffer, key_sample)
+            keys = jax.random.split(key_steps, c.grad_updates_per_step)
             carry, ms = jax.lax.scan(self._gradient_step, carry, (batches, keys))
             finite = jnp.all(jnp.isfinite(ms["critic_loss"])) & jnp.all(
                 jnp.isfinite(ms["actor_loss"])
@@ -597,6 +656,7 @@ class Trainer:
             episodes=s.episodes + jnp.sum(finished.astype(jnp.int32)),
             nonfinite=s.nonfinite | ~finite, extra=extra,
         )
+        new = jax.lax.with_sharding_constraint(new, self.state_sharding)
         metrics = dict(
             update_metrics,
             updated=do_update.astype(jnp.float32),
@@ -629,13 +689,20 @@ class Trainer:
         return s, summary
 
     def run_chunk(self, state: TrainingState, n: int) -> tuple[TrainingState, dict]:
-        """Run ``n`` epochs (compiled once per distinct ``n``); ``state`` is donated."""
+        """Run ``n`` epochs (compiled once per distinct ``n``); ``state`` is donated and must
+        be laid out as `place` does."""
         return self.compile_chunk(state, n)(state)
 
     def compile_chunk(self, state: TrainingState, n: int):
         """Ahead-of-time compiled chunk of ``n`` epochs for states shaped like ``state``."""
         if n not in self._compiled:
-            self._compiled[n] = self._chunk_jit.lower(state, n).compile()
+            fn = jax.jit(
+                functools.partial(self._chunk, n=n),
+                in_shardings=(self.state_sharding,),
+                out_shardings=(self.state_sharding, sharding.replicated(self.mesh)),
+                donate_argnums=0,
+            )
+            self._compiled[n] = fn.lower(state).compile()
         return self._compiled[n]
 
     # ----- evaluation ------------------------------------------------------------------------
@@ -651,6 +718,7 @@ class Trainer:
             state = jax.vmap(self.env.reset)(keys)
         else:
             state = eval_reset(self.env, extra, keys)
+        state = sharding.constrain_batch(state, self.mesh)
 
         def step(carry, _):
             state, alive, ret, length, success = carry
@@ -684,18 +752,22 @@ _STATE_FIELDS_FREE = frozenset(
 
 
 @functools.lru_cache(maxsize=8)
-def _cached_trainer(env: Env, config: SACConfig, hook: EpisodeHook | None) -> Trainer:
-    return Trainer(env, config, hook)
+def _cached_trainer(
+    env: Env, config: SACConfig, hook: EpisodeHook | None, devices: int
+) -> Trainer:
+    return Trainer(env, config, hook, devices)
 
 
-def get_trainer(env: Env, config: SACConfig, hook: EpisodeHook | None = None) -> Trainer:
-    """The `Trainer` for ``(env, config, hook)``; runs that differ only in seed, length,
-    evaluation or checkpoint settings share one (and its compiled functions)."""
+def get_trainer(
+    env: Env, config: SACConfig, hook: EpisodeHook | None = None, devices: int | None = None
+) -> Trainer:
+    """The `Trainer` for ``(env, config, hook, devices)``; runs that differ only in seed,
+    length, evaluation or checkpoint settings share one (and its compiled functions)."""
     key_config = dataclasses.replace(
         config, seed=0, num_timesteps=max(config.learning_starts + 1, 1), eval_interval=0,
         checkpoint_interval=0, max_checkpoints=1,
     )
-    return _cached_trainer(env, key_config, hook)
+    return _cached_trainer(env, key_config, hook, sharding.data_mesh(devices).size)
 
 
 def _host_metrics(m: Mapping[str, Any], has_success: bool) -> dict[str, float]:
@@ -714,6 +786,7 @@ def train(
     resume: bool = False,
     hook: EpisodeHook | None = None,
     run_info: Mapping[str, Any] | None = None,
+    devices: int | None = None,
 ) -> tuple[Params, dict[str, float]]:
     """Train SAC on ``env`` for ``config.num_timesteps`` env steps (host code, not jittable).
 
@@ -728,6 +801,8 @@ def train(
         resume: continue from the latest checkpoint in ``checkpoint_dir`` (must exist).
         hook: an `EpisodeHook` (e.g. a curriculum); default none.
         run_info: extra JSON-serialisable facts stored in each checkpoint's sidecar.
+        devices: devices to split the env batch, buffer and minibatches over (the first ones of
+            ``jax.devices()``); None: all. A checkpoint restores on any device count.
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
@@ -742,7 +817,7 @@ def train(
 
     if resume and checkpoint_dir is None:
         raise ValueError("resume=True needs a checkpoint_dir")
-    trainer = get_trainer(env, config, hook)
+    trainer = get_trainer(env, config, hook, devices)
     c = config
     if key is None:
         key = jax.random.PRNGKey(c.seed)
@@ -765,6 +840,7 @@ def train(
                 checkpointer.read_metadata(), c, checkpoint_dir, _STATE_FIELDS_FREE
             )
             state, _ = checkpointer.restore(state)
+            state = trainer.place(state)
             _log.info("resumed %s at env step %d", checkpoint_dir, int(state.epoch) * c.num_envs)
 
         def sidecar(env_steps: int) -> dict:
@@ -775,6 +851,7 @@ def train(
                 "action_size": trainer.networks.action_size,
                 "env_steps": env_steps,
                 "epoch": env_steps // c.num_envs,
+                "devices": trainer.mesh.size,
                 **(dict(run_info) if run_info else {}),
             }
 
@@ -813,7 +890,7 @@ def train(
                 )
             after_chunk = getattr(trainer.hook, "after_chunk", None)
             if after_chunk is not None:
-                state = state.replace(extra=after_chunk(state.extra, env_steps))
+                state = trainer.place(state.replace(extra=after_chunk(state.extra, env_steps)))
             metrics = _host_metrics(m, trainer.has_success)
             metrics["env_steps"] = float(env_steps)
             metrics["steps_per_second"] = run_steps / max(run_s, 1e-9)
