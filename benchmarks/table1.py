@@ -30,8 +30,10 @@ rewritten after every trajectory, so a run cut off early still leaves the finish
     python benchmarks/table1.py --engine c --seeds 1 --out DIR           # host CPU threads
     python benchmarks/table1.py --engine mjx --seeds 16 --out DIR        # GPU
 
-The ``c`` engine runs the whole stage on the CPU backend (``jax.default_device(cpu)``), so its
-IK and scoring do not bounce between GPU and host at every control step.
+``--engine c`` runs the process on JAX's CPU backend (``JAX_PLATFORMS=cpu``; ``--c-backend
+default`` keeps the GPU), so the stage's IK and scoring do not bounce between a GPU and the host
+at every control step; MuJoCo steps the batch on all host cores. Compile time = the first
+(warm-up) stage call minus the median stage time; the warm-up's result is discarded.
 """
 
 from __future__ import annotations
@@ -44,6 +46,16 @@ import pathlib
 import platform
 import sys
 import time
+
+# `--engine c` runs the whole process on JAX's CPU backend (unless --c-backend default): the
+# stage's IK and scoring then stay beside MuJoCo's C++ threads instead of bouncing between a
+# GPU and the host at every control step. JAX_PLATFORMS must be set before JAX starts.
+_pre = argparse.ArgumentParser(add_help=False)
+_pre.add_argument("--engine")
+_pre.add_argument("--c-backend", default="cpu")
+_pre_args, _ = _pre.parse_known_args()
+if _pre_args.engine == "c" and _pre_args.c_backend == "cpu":
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 # On the CPU backend XLA's fusion emitters make MJX's kinematic-tree scans exponentially slow in
 # the chain depth, and the multi-threaded Eigen Cholesky was seen to deadlock vmapped MJX on a
@@ -107,9 +119,11 @@ def run_trajectory(name, args, engine, budget_s):
     jax.block_until_ready(state)
     setup_s = time.perf_counter() - t0
 
+    # Warm-up: one stage on a throwaway copy compiles the stage (GA.stage jits inside); the run
+    # itself starts again from `state`. compile = this call - the run's median stage time.
     t0 = time.perf_counter()
-    ga.stage = ga.stage.lower(state).compile()  # GA.run calls self.stage: use the AOT executable
-    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(ga.stage(state))
+    first_s = time.perf_counter() - t0
 
     stages = args.stages if args.stages is not None else max(1, PAPER_TABLE_I[name][0] // args.n_paths)
     rec = _Recorder()
@@ -127,6 +141,7 @@ def run_trajectory(name, args, engine, budget_s):
         stage_s.append(time.perf_counter() - t)
     state = jax.device_get(state)
     wall = float(sum(stage_s))
+    compile_s = max(first_s - float(np.median(stage_s)), 0.0) if stage_s else first_s
     names = [f"{name}_seed{args.seed + s}" for s in range(args.seeds)]
     per_seed = summary_rows(state, names, args.repeats)
     for row in per_seed:
@@ -276,6 +291,8 @@ def main(argv=None):
     p.add_argument("--duration", type=float, default=None, help="path duration, s (default CableConfig's)")
     p.add_argument("--time-budget", type=float, default=None,
                    help="s of stage wall time for all trajectories (split over those left)")
+    p.add_argument("--c-backend", choices=("cpu", "default"), default="cpu",
+                   help="with --engine c: run JAX on the CPU backend (default) or the default one")
     p.add_argument("--quick", action="store_true", help=f"CPU smoke test: {QUICK}")
     p.add_argument("--out", type=pathlib.Path, required=True, help="output directory")
     args = p.parse_args(argv)
@@ -287,9 +304,9 @@ def main(argv=None):
     engine = args.engine or ("mjx" if jax.default_backend() == "gpu" else "c")
     args.out.mkdir(parents=True, exist_ok=True)
 
-    device = jax.devices("cpu")[0] if engine == "c" else jax.devices()[0]
+    device = jax.devices()[0]
     header = (f"Table I reproduction: `python {' '.join(sys.argv)}` | engine {engine} on "
-              f"{device.device_kind} ({jax.default_backend()} backend{', CPU threads' if engine == 'c' else ''}, "
+              f"{device.device_kind} ({jax.default_backend()} backend{', MuJoCo C threads' if engine == 'c' else ''}, "
               f"{os.cpu_count()} CPUs) | jax {jax.__version__} | {platform.node()} | "
               f"{datetime.datetime.now():%Y-%m-%d %H:%M}")
     print(header)
@@ -303,8 +320,7 @@ def main(argv=None):
         else:
             used = sum(r["wall_s"] for r in results)
             budget = max(args.time_budget - used, 0.0) / (len(args.trajectories) - i)
-        with jax.default_device(device):
-            r = run_trajectory(name, args, engine, budget)
+        r = run_trajectory(name, args, engine, budget)
         results.append(r)
         i_abs = [x["I_abs"] for x in r["per_seed"] if x["I_abs"] is not None]
         print(f"{name:<8} {r['stages_run']:>7} {r['stop']:<12} {r['compile_s']:>9.1f} {r['wall_s']:>7.1f} "
