@@ -24,6 +24,14 @@ Sign convention: scores are negative, higher is better (see `mjxassembly.ga.scor
 The whole stage of all runs -- n_runs x n_p x repeats executions -- is **one** executor call
 inside one jitted function; selection and mutation are written for one run and vmapped. The
 host loop (`GA.run`) only saves the memory, reports progress and decides to stop.
+
+Devices: the same program runs on 1..D devices (`mjxassembly.sharding`; ``devices`` of `GA`
+restricts D). The executions of a stage (runs x paths x repeats, run-major) are split over the
+devices, so each executes a contiguous 1/D of them; the GA state (populations, keys, scores:
+a few numbers a path) is replicated, and selection and breeding run on every device. All random
+numbers (mutations, physics parameters) come from the runs' own keys as on one device, so D
+devices give the one-device result. ``n_runs x n_paths x repeats`` must be divisible by D.
+An executor behind a host callback (the ``c`` engine) still runs as one call on one host.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from mjxassembly import sharding
 from mjxassembly.ga.path import Path, PathSpec
 from mjxassembly.ga.protocol import Executor
 from mjxassembly.ga.score import DLO, Score, improvement, mutation_probabilities
@@ -192,12 +201,15 @@ class GA:
       executor: follows `mjxassembly.ga.Executor`.
       config: `GAConfig`.
       score: `Score` (default: the paper's DLO score, Sec. III-A).
+      devices: devices to split each stage's executions over (the first ones of
+        ``jax.devices()``); None: all of them.
 
     `init` -> `GAState` batch; `stage` (jitted) executes one stage of every run in one executor
     call and breeds the next; `run` is the host loop (memory, progress, stopping).
     """
 
-    def __init__(self, executor: Executor, config: GAConfig = GAConfig(), score: Score = DLO):
+    def __init__(self, executor: Executor, config: GAConfig = GAConfig(), score: Score = DLO,
+                 devices: int | None = None):
         if not isinstance(executor, Executor):
             raise ValueError("executor must provide n_k, execute(waypoints, key, physics_params) "
                              "and sample_params(key, batch) (mjxassembly.ga.Executor)")
@@ -205,8 +217,15 @@ class GA:
         self.config = config
         self.score = score
         self.n_k = int(executor.n_k)
-        self.stage = jax.jit(self._stage)
-        self._init_runs = jax.jit(jax.vmap(self._init_one))
+        self.mesh = sharding.data_mesh(devices)
+        self._whole = sharding.replicated(self.mesh)
+        self._stage_jit = jax.jit(self._stage, out_shardings=self._whole)
+        self._init_runs = jax.jit(jax.vmap(self._init_one), out_shardings=self._whole)
+
+    def stage(self, state: GAState) -> tuple[GAState, StageRecord]:
+        """Execute S_k of every run (one executor call, split over the devices) and breed
+        S_{k+1}; returns the new state and the stage's `StageRecord` (both replicated)."""
+        return self._stage_jit(jax.device_put(state, self._whole))
 
     # ---- initialisation ------------------------------------------------------------------
 
@@ -231,6 +250,10 @@ class GA:
             spec = stack_specs([p.spec() for p in paths])
         if spec.points.ndim != 3 or spec.points.shape[-1] != 3:
             raise ValueError(f"PathSpec.points must be [R, n_T, 3], got {spec.points.shape}")
+        sharding.check_divisible(
+            "runs x n_paths x repeats (executions per stage)",
+            spec.points.shape[0] * self.config.n_paths * self.config.repeats, self.mesh,
+            "change the number of runs or pass devices (evolve.py --devices)")
         if not np.all(np.any(np.asarray(spec.mutable), axis=-1)):
             raise ValueError("every path needs at least one mutable waypoint")
         n_runs = spec.points.shape[0]
@@ -284,19 +307,21 @@ class GA:
         key_next, key_params, key_exec, key_mut = (keys[:, i] for i in range(4))
 
         flat = jnp.broadcast_to(state.population[:, :, None], (n_runs, n_p, r, n_t, 3))
-        flat = flat.reshape(batch, n_t, 3)
+        flat = sharding.constrain_batch(flat.reshape(batch, n_t, 3), self.mesh)
         params = None
         if cfg.randomise_physics:
             # Drawn per run so a run's physics does not depend on the other runs of the batch.
             per_run = jax.vmap(lambda k: self.executor.sample_params(k, n_p * r))(key_params)
             if per_run is not None:
                 params = jax.tree.map(lambda x: x.reshape((batch,) + x.shape[2:]), per_run)
+                params = sharding.constrain_batch(params, self.mesh)
         # The executor's own noise key comes from the first run's stream.
         forces, reached = self.executor.execute(flat, key_exec[0], params)
         if forces.shape != (batch, self.n_k, 3) or reached.shape != (batch,):
             raise ValueError(
                 f"executor returned forces {forces.shape} and reached {reached.shape}, expected "
                 f"({batch}, {self.n_k}, 3) and ({batch},)")
+        forces, reached = sharding.constrain_batch((forces, reached), self.mesh)
 
         f = jax.vmap(self.score.step_contributions)(forces)  # [batch, n_k]
         total = jax.vmap(self.score.total)(forces, f)  # [batch]
