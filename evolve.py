@@ -68,6 +68,9 @@ def parse_args(argv=None):
                         help="relative improvement below which a stage counts as saturated")
     parser.add_argument("--saturation-stages", type=int, default=0,
                         help="stop after this many saturated stages in a row (0: never)")
+    parser.add_argument("--devices", type=int, default=None,
+                        help="devices to split each stage's executions over (default: all JAX "
+                             "sees; runs x n_paths x repeats must be divisible by it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser.parse_args(argv)
 
@@ -105,12 +108,12 @@ def _new_run(args):
             for r in range(args.runs)]
     directory = args.memory or pathlib.Path("runs") / (
         f"evolve_{taught.name}_{datetime.datetime.now():%Y%m%d_%H%M%S}")
+    ga = GA(executor, config, DLO, devices=args.devices)
+    state = ga.init(_keys(args.seed, args.runs), runs)
     memory = Memory.create(directory, config=config, paths=runs, n_k=executor.n_k,
                            score=DLO.name, executor=description,
                            extra={"seed": args.seed, "stages": stages, "executor_name": name,
                                   "command": " ".join(sys.argv)})
-    ga = GA(executor, config, DLO)
-    state = ga.init(_keys(args.seed, args.runs), runs)
     return ga, state, memory, stages
 
 
@@ -124,7 +127,7 @@ def _resumed_run(args):
     config = GAConfig(**meta["config"])
     executor, _ = make_executor(meta["executor_name"], meta["executor"].get("engine"))
     taught = memory.taught_paths()
-    ga = GA(executor, config, DLO)
+    ga = GA(executor, config, DLO, devices=args.devices)
     like = ga.init(_keys(meta["seed"], len(taught)), taught)
     state = memory.restore(like)
     stages = args.stages if args.stages is not None else meta["stages"]

@@ -71,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reward", choices=("r1", "r2", "r3"), default="r3",
                    help="installation reward version (Eq. 3-10, 3-12, 3-13)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
+    p.add_argument("--devices", type=int,
+                   help="devices to split envs, replay buffer and minibatches over (default: "
+                        "all JAX sees; --num-envs, --batch-size, --buffer-size must divide)")
     return p
 
 
@@ -135,6 +138,7 @@ def main(argv=None) -> int:
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax's per-save chatter
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"
     resume = args.resume is not None
+    devices = args.devices  # a resumed run may use another device count
     if resume:
         run_dir = Path(args.resume)
         config_path = run_dir / "config.json"
@@ -145,7 +149,7 @@ def main(argv=None) -> int:
         steps = args.steps if args.steps is not None else saved["sac"]["num_timesteps"]
         defaults = vars(_parser().parse_args([]))
         args = argparse.Namespace(**{**defaults, **saved["args"], "steps": steps,
-                                     "resume": str(run_dir)})
+                                     "resume": str(run_dir), "devices": devices})
         sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})
     else:
         name = "pendulum" if args.env == "pendulum" else args.task
@@ -158,6 +162,7 @@ def main(argv=None) -> int:
         "sac": json.loads(json.dumps(dataclasses.asdict(sac))),
         **env_desc,
         "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
+        "devices": len(jax.devices()) if devices is None else devices,
         "command": " ".join(sys.argv),
     }
     (run_dir / "config.json").write_text(json.dumps(record, indent=2))
@@ -177,7 +182,7 @@ def main(argv=None) -> int:
     try:
         _, metrics = train(
             env, sac, progress_fn=sinks, checkpoint_dir=str(checkpoint_dir),
-            resume=resume, hook=hook, run_info={"run": env_desc},
+            resume=resume, hook=hook, run_info={"run": env_desc}, devices=devices,
         )
     finally:
         bar.close()
