@@ -96,8 +96,10 @@ def _compile(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def bench_engine(name, engine, args, deadline):
-    """All rows of one engine: (description dict, single-path dict, list of batched rows)."""
+def bench_engine(name, engine, args, deadline, on_row=lambda single, rows: None):
+    """All rows of one engine: (description dict, single-path dict, list of batched rows).
+
+    `on_row(single, rows)` is called after the single-path row and after every batched row."""
     kwargs = {"duration": args.duration} if args.duration is not None and name != "toy" else {}
     executor, description = make_executor(name, engine, **kwargs)
     taught = trajectory_path(name)
@@ -123,10 +125,12 @@ def bench_engine(name, engine, args, deadline):
           f"({single_row['s_per_path']:.3f} s a path; compile {single_compile:.1f} s)", flush=True)
 
     rows = []
+    on_row(single_row, rows)
     for runs in args.runs:
         if time.perf_counter() > deadline:
             print(f"[{label}] time budget spent: runs={runs} skipped", flush=True)
             rows.append({"engine": label, "runs": runs, "skipped": "time budget"})
+            on_row(single_row, rows)
             continue
         batch = runs * args.n_paths * args.repeats
         ga = GA(executor, config)
@@ -171,6 +175,7 @@ def bench_engine(name, engine, args, deadline):
             t_exec = _time(lambda: jax.block_until_ready(ex(flat, key, params)), args.timing_repeats, args.warmup)
             row["executor_paths_per_s"] = batch / t_exec
         rows.append(row)
+        on_row(single_row, rows)
         print(f"[{label}] runs {runs}: stage {t_stage:.3f} s ({batch / t_stage:.1f} paths/s), bookkeeping "
               f"{100 * t_book / t_stage:.2f} %, compile {stage_compile:.1f} s", flush=True)
     return description, single_row, rows
@@ -183,6 +188,11 @@ def markdown(results) -> str:
              "| memory save ms | est. Table I trajectory s | compile s |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for e in results["engines"]:
+        if "error" in e:
+            lines.append(f"| {e['executor']['engine'] or e['executor']['name']} | failed: {e['error'][:200]} "
+                         "| | | | | | | | | |")
+        if "single" not in e:
+            continue
         s = e["single"]
         lines.append(f"| {s['engine']} | one at a time | - | 1 | {s['paths_per_s']:.2f} | - | 1.0 | - | - | - | "
                      f"{s['compile_s']:.1f} |")
@@ -248,15 +258,28 @@ def main(argv=None):
         else:
             deadline = start + args.time_budget * (i + 1) / len(plan)
         device = jax.devices("cpu")[0] if engine == "c" else jax.devices()[0]
-        with jax.default_device(device):
-            description, single, rows = bench_engine(name, engine, args, deadline)
-        results["engines"].append({"executor": description, "device": device.device_kind,
-                                   "single": single, "batched": rows})
-        results["n_k"] = single["n_k"]
-        if args.out is not None:
-            args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / "ga_throughput.json").write_text(json.dumps(results, indent=2) + "\n")
-            (args.out / "ga_throughput.md").write_text(markdown(results))
+        entry = {"executor": {"name": name, "engine": engine}, "device": device.device_kind}
+        results["engines"].append(entry)
+
+        def write(single, rows):
+            entry.update(single=single, batched=rows)
+            results["n_k"] = single["n_k"]
+            if args.out is not None:
+                args.out.mkdir(parents=True, exist_ok=True)
+                (args.out / "ga_throughput.json").write_text(json.dumps(results, indent=2) + "\n")
+                (args.out / "ga_throughput.md").write_text(markdown(results))
+
+        try:
+            with jax.default_device(device):
+                description, single, rows = bench_engine(name, engine, args, deadline, write)
+        except Exception as e:  # unattended runs: record the failure, go on with the next engine
+            entry["error"] = f"{type(e).__name__}: {e}"[:2000]
+            print(f"[{engine or name}] failed: {entry['error']}", flush=True)
+            if "single" in entry:
+                write(entry["single"], entry["batched"])
+            continue
+        entry["executor"] = description
+        write(single, rows)
     print(markdown(results))
     return results
 

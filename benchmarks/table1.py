@@ -72,7 +72,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent))
 from mjxassembly.ga.evolve import GA, GAConfig  # noqa: E402
 from mjxassembly.ga.report import summary_rows  # noqa: E402
 from mjxassembly.ga.score import DLO  # noqa: E402
-from mjxassembly.ga.trajectories import PAPER_TABLE_I, TABLE_I_NAMES, make_executor, trajectory_path  # noqa: E402
+from mjxassembly.envs import cable  # noqa: E402
+from mjxassembly.ga.trajectories import PAPER_TABLE_I, TABLE_I_NAMES, trajectory_path  # noqa: E402
 
 QUICK = {"trajectories": ["SPC_T1", "SPC_T2"], "stages": 2, "seeds": 2, "repeats": 1,
          "duration": 2.0}
@@ -109,7 +110,10 @@ def run_trajectory(name, args, engine, budget_s):
     """Evolve `args.seeds` runs of one trajectory; returns its result dict (JSON-ready)."""
     t0 = time.perf_counter()
     cable_kwargs = {"duration": args.duration} if args.duration is not None else {}
-    executor, description = make_executor(name, engine, **cable_kwargs)
+    group, task = name.split("_")
+    executor = cable.CableExecutor(cable.CableConfig(group=group, task=task, **cable_kwargs),
+                                   engine=engine, nthread=args.nthread)
+    description = {"engine": executor.model.engine}
     taught = trajectory_path(name)
     config = GAConfig(n_paths=args.n_paths, repeats=args.repeats,
                       saturation_stages=args.saturation_stages)
@@ -153,6 +157,7 @@ def run_trajectory(name, args, engine, budget_s):
     return {
         "trajectory": name,
         "engine": description["engine"],
+        "nthread": args.nthread,
         "seeds": args.seeds,
         "repeats": args.repeats,
         "n_paths": args.n_paths,
@@ -189,7 +194,7 @@ def _mean(rows, key):
     return float(np.mean(vals)) if vals else float("nan")
 
 
-def markdown(results, header) -> str:
+def markdown(results, header, failures=()) -> str:
     """Table I beside the paper's rows, then the timing table."""
     lines = [header, "",
              "| Path | Paths performed | \\|F\\|max [N] | mu [N] | sigma^2 [N^2] | I_abs | paper: paths | "
@@ -225,6 +230,7 @@ def markdown(results, header) -> str:
             f"({r['stage_budget']}) | {r['stop']} | {r['executions']} | {r['compile_s']:.1f} | "
             f"{r['wall_s']:.1f} | {r['stage_s_mean']:.2f} | {r['executions_per_s'] or 0:.1f} | "
             f"{r['physics_steps_per_s'] or 0:,.0f} | {r['unreached_paths']} | {r['nonfinite_executions']} |")
+    lines += [f"- {f['trajectory']} failed: {f['error']}" for f in failures]
     return "\n".join(lines) + "\n"
 
 
@@ -291,6 +297,8 @@ def main(argv=None):
     p.add_argument("--duration", type=float, default=None, help="path duration, s (default CableConfig's)")
     p.add_argument("--time-budget", type=float, default=None,
                    help="s of stage wall time for all trajectories (split over those left)")
+    p.add_argument("--nthread", type=int, default=None,
+                   help="c engine threads (default: all CPUs; fewer leaves cores to a concurrent job)")
     p.add_argument("--c-backend", choices=("cpu", "default"), default="cpu",
                    help="with --engine c: run JAX on the CPU backend (default) or the default one")
     p.add_argument("--quick", action="store_true", help=f"CPU smoke test: {QUICK}")
@@ -312,7 +320,7 @@ def main(argv=None):
     print(header)
     print(f"{'trajectory':<8} {'stages':>7} {'stop':<12} {'compile s':>9} {'wall s':>7} {'s/stage':>8} "
           f"{'exec/s':>8} {'I_abs % (mean)':>15} {'paper I_abs':>11}")
-    results = []
+    results, failures = [], []
     start = time.perf_counter()
     for i, name in enumerate(args.trajectories):
         if args.time_budget is None:
@@ -320,20 +328,27 @@ def main(argv=None):
         else:
             used = sum(r["wall_s"] for r in results)
             budget = max(args.time_budget - used, 0.0) / (len(args.trajectories) - i)
-        r = run_trajectory(name, args, engine, budget)
-        results.append(r)
-        i_abs = [x["I_abs"] for x in r["per_seed"] if x["I_abs"] is not None]
-        print(f"{name:<8} {r['stages_run']:>7} {r['stop']:<12} {r['compile_s']:>9.1f} {r['wall_s']:>7.1f} "
-              f"{r['stage_s_mean']:>8.2f} {r['executions_per_s'] or 0:>8.1f} "
-              f"{np.mean(i_abs) if i_abs else float('nan'):>15.2f} {PAPER_TABLE_I[name][3]:>11.2f}", flush=True)
+        try:
+            r = run_trajectory(name, args, engine, budget)
+        except Exception as e:  # unattended runs: record the failure, go on with the next one
+            failures.append({"trajectory": name, "error": f"{type(e).__name__}: {e}"[:2000]})
+            print(f"{name:<8} failed: {failures[-1]['error']}", flush=True)
+        else:
+            results.append(r)
+            i_abs = [x["I_abs"] for x in r["per_seed"] if x["I_abs"] is not None]
+            print(f"{name:<8} {r['stages_run']:>7} {r['stop']:<12} {r['compile_s']:>9.1f} {r['wall_s']:>7.1f} "
+                  f"{r['stage_s_mean']:>8.2f} {r['executions_per_s'] or 0:>8.1f} "
+                  f"{np.mean(i_abs) if i_abs else float('nan'):>15.2f} {PAPER_TABLE_I[name][3]:>11.2f}",
+                  flush=True)
         public = [{k: v for k, v in x.items() if not k.startswith("_")} for x in results]
         (args.out / "table1.json").write_text(json.dumps(
             {"header": header, "args": {k: str(v) for k, v in vars(args).items()},
              "device": device.device_kind, "backend": jax.default_backend(),
-             "paper_table_i": PAPER_TABLE_I, "trajectories": public}, indent=1) + "\n")
-        (args.out / "table1.md").write_text(markdown(results, header))
-        plot(results, args.out / "table1.png")
-    print(markdown(results, header).split("\n\n", 1)[1])
+             "paper_table_i": PAPER_TABLE_I, "trajectories": public, "failures": failures}, indent=1) + "\n")
+        (args.out / "table1.md").write_text(markdown(results, header, failures))
+        if results:
+            plot(results, args.out / "table1.png")
+    print(markdown(results, header, failures).split("\n\n", 1)[1])
     print(f"total {time.perf_counter() - start:.0f} s; wrote {args.out}/table1.{{json,md,png}}")
     return results
 
