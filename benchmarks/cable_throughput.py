@@ -18,7 +18,8 @@ uniformly by up to ``--spread`` m per axis (clipped to the workspace), with rand
 (`CableExecutor.sample_params`). ``--nan-check N`` counts, per engine, how many of at least N
 such paths diverged, returned a non-finite force, or were unreachable; the paths of the timed
 rows of that engine count, and further batches of ``--nan-batch`` run until N are reached
-(reusing a compiled row of that batch size) or ``--time-budget`` is spent. The wrist force of
+(reusing a compiled row of that batch size) or the next batch would end past ``--time-budget``
+(projected from the engine's last measured rate and compile time). The wrist force of
 the reached paths is split into *drag* samples (TCP more than ``--clip-radius`` from every clip
 in the table plane) and *clip* samples (within it), and the distribution over paths of the
 median drag force, the drag peak and the clip peak is reported (the issue's plausibility
@@ -176,7 +177,8 @@ def main(argv=None):
     p.add_argument("--clip-radius", type=float, default=0.03,
                    help="TCP within this xy distance of a clip: a clip sample, else a drag sample (m)")
     p.add_argument("--time-budget", type=float, default=None,
-                   help="s; no new row or NaN batch starts after this much wall time")
+                   help="s of wall time; no row or NaN batch starts that would end past it (projected "
+                        "from the engine's last rate and compile time)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=pathlib.Path, default=None, help="output directory")
     args = p.parse_args(argv)
@@ -225,10 +227,23 @@ def main(argv=None):
         if label not in stats:
             stats[label] = RandomPathStats(config.layout, args.clip_radius)
         stats[label].add(out, target_clip, wall)
+        rate[label] = batch * steps_per_path / wall
         return wall, out
 
-    def over_budget():
-        return args.time_budget is not None and time.perf_counter() - start >= args.time_budget
+    steps_per_path = config.n_k * config.substeps
+    rate = {}  # engine label -> physics steps/s of its last call
+
+    def over_budget(label=None, batch=None, calls=1):
+        """Would starting `calls` calls of (label, batch) end past --time-budget? Projected from
+        the label's last rate and compile time (0 when the label has not run yet)."""
+        if args.time_budget is None:
+            return False
+        projected = 0.0
+        if label in rate:
+            projected = calls * batch * steps_per_path / rate[label]
+            if (label, batch) not in compiled:
+                projected += max(c for (lab, _), (_, c) in compiled.items() if lab == label)
+        return time.perf_counter() - start + projected >= args.time_budget
 
     m = executor("c").mj_model
     device = jax.devices()[0].device_kind
@@ -257,8 +272,9 @@ def main(argv=None):
         else:
             batches = args.batches
         for b in batches:
-            if over_budget():
-                notes.append(f"time budget spent: row {engine} batch {b} skipped")
+            if over_budget(engine, b, args.repeats):
+                notes.append(f"time budget: row {engine} batch {b} skipped (would end past "
+                             f"{args.time_budget:.0f} s)")
                 print("# " + notes[-1])
                 continue
             if engine == "mujoco-1thread":
@@ -284,8 +300,8 @@ def main(argv=None):
     if args.nan_check:
         engine = args.nan_engine or ("mjx" if jax.default_backend() == "gpu" else "c")
         while (stats[engine].paths if engine in stats else 0) < args.nan_check:
-            if over_budget():
-                notes.append(f"time budget spent: NaN check on {engine} stopped at "
+            if over_budget(engine, args.nan_batch):
+                notes.append(f"time budget: NaN check on {engine} stopped at "
                              f"{stats[engine].paths if engine in stats else 0} of {args.nan_check} paths")
                 print("# " + notes[-1])
                 break
