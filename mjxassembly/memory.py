@@ -5,6 +5,10 @@ targets, optimiser states, log alpha, the replay buffer, env states, the hook's 
 state, the RNG key and the counters. Beside the arrays, each step directory holds a JSON sidecar
 (``meta``): the config, the step, package versions and the device.
 
+Checkpoints are unsharded: a state split over several devices is gathered to host numpy
+arrays, and `SACCheckpointer.restore` lays it out with the shardings of its template, so a run
+saved on D devices resumes on any other count (tests/test_multidevice.py: 4 -> 2).
+
 Saving is asynchronous: `SACCheckpointer.save` copies the state to host memory (so the caller
 may donate its device buffers straight away) and Orbax writes it in a background thread.
 Orbax writes each step into a temporary directory and renames it when complete, so a process
@@ -99,6 +103,13 @@ def _from_nested(template: Any, nested: dict) -> Any:
 
 
 def _host_copy(leaf: Any) -> np.ndarray:
+    """The whole array on the host, whatever its sharding: a checkpoint is unsharded, so it
+    restores on any device count (the template's shardings lay it out again)."""
+    if isinstance(leaf, jax.Array) and not leaf.is_fully_addressable:
+        # Several processes (jax.distributed): gather the other hosts' shards too.
+        from jax.experimental import multihost_utils
+
+        return np.array(multihost_utils.process_allgather(leaf, tiled=True))
     # np.array copies (np.asarray of a CPU jax.Array may alias the device buffer, which a later
     # donation would overwrite while the background write still reads it).
     return np.array(leaf)
