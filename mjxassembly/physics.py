@@ -567,9 +567,19 @@ class _CEngine:
       ``plugin_state``, which a step may change, are rewritten every call. ``params`` go into
       the per-simulation model fields (``Batch.expand``).
     * Out: ``small [n, nout]`` (``time, qpos, qvel, act, history, qacc_warmstart`` -- the
-      leading columns of the rows after the step -- then ``qacc`` and ``sensordata``),
-      ``site_xpos``, ``site_xmat`` and ``contacts``; the JAX side slices ``small`` and
-      computes ``diverged`` with the same function as the MJX engine.
+      leading columns of the rows after the step -- then ``qacc`` and ``sensordata``), the
+      site poses and ``contacts``; the JAX side slices ``small`` and computes ``diverged``
+      with the same function as the MJX engine.
+    * Site poses, two ways with the same result (to float32 rounding): where the JAX arrays
+      live on an accelerator (``device_sites``, the default when JAX's default backend is not
+      the CPU), ``small`` also carries the body poses ``xpos [nbody, 3], xmat [nbody, 3, 3]``
+      and the device computes the site poses from them as ``mj_kinematics`` does
+      (`_site_poses`; a site is fixed in its body). The installation scene has 114 sites on
+      20 bodies, so this moves 240 floats per env instead of 1,368 through the host-device
+      copies and skips the serial float64 -> float32 conversion of ``site_xmat`` on the host.
+      On the CPU backend that gather costs XLA more than the conversion and copy it saves
+      (2-core VM, batch 256: 1.34 vs 1.18 ms overhead per call), so there ``site_xpos`` and
+      ``site_xmat`` come from MuJoCo as two more outputs.
 
     Contacts: with contact groups, the substeps run through ``Batch.rollout`` recording
     ``ncon`` after each substep (still in C++). Envs whose substeps all had ``ncon == 0``
@@ -583,11 +593,14 @@ class _CEngine:
            "mocap_pos", "mocap_quat")
     """Packed input row, in ``mjSTATE_INTEGRATION`` order."""
     _OUT = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart", "qacc", "sensordata")
-    """Packed ``small`` output row; the first six are the leading integration components."""
+    """Packed ``small`` output row; the first six are the leading integration components
+    (``xpos, xmat`` follow with ``device_sites``)."""
 
     def __init__(self, model: Model, nthread: int):
         self._model = model
         self._nthread = nthread
+        self.device_sites = jax.default_backend() != "cpu"
+        """Site poses from the body poses on the JAX side (read when a call is traced)."""
         m = copy.copy(model.mj_model)
         # both engines hand a bad state back (the flag marks it) instead of resetting it
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
@@ -619,43 +632,75 @@ class _CEngine:
             "history": (model.nhistory,), "qacc_warmstart": (m.nv,), "ctrl": (m.nu,),
             "mocap_pos": (m.nmocap, 3), "mocap_quat": (m.nmocap, 4),
             "qacc": (m.nv,), "sensordata": (m.nsensordata,),
+            "xpos": (m.nbody, 3), "xmat": (m.nbody, 3, 3),
         }
+        # sites in their bodies' frames: site_xmat = xmat[body] @ rot, site_xpos = xpos[body]
+        # + xmat[body] @ pos (MuJoCo's mj_kinematics)
+        self._site_body = np.asarray(m.site_bodyid, np.int32)
+        self._site_pos = np.array(m.site_pos)
+        self._site_rot = np.zeros((m.nsite, 9))
+        for i in range(m.nsite):
+            mujoco.mju_quat2Mat(self._site_rot[i], m.site_quat[i])
+        self._site_rot = self._site_rot.reshape(m.nsite, 3, 3)
         self._nin = sum(math.prod(self._shapes[f]) for f in self._IN)
         if self._nin != self._in_a + self._mocap[1] - self._mocap[0]:
             raise AssertionError("C engine: unexpected mjSTATE_INTEGRATION layout")
-        self._slices, at = {}, 0
-        for f in self._OUT:
+
+    def _layout(self, device_sites: bool) -> dict:
+        """``{field: (start, stop)}``: the columns of the packed ``small`` output row."""
+        slices, at = {}, 0
+        for f in self._OUT + (("xpos", "xmat") if device_sites else ()):
             size = math.prod(self._shapes[f])
-            self._slices[f] = (at, at + size)
+            slices[f] = (at, at + size)
             at += size
-        self._nout = at
+        return slices
 
     def run(self, state: PhysicsState, substeps: int) -> PhysicsState:
         model, dt, g = self._model, self._model._dtype, self._model.ngroups
-        nsite = model.nsite
         packed = jnp.concatenate([jnp.ravel(getattr(state, f)).astype(dt) for f in self._IN])
         names = tuple(sorted(state.params))
-        outs = (
-            jax.ShapeDtypeStruct((self._nout,), dt),
-            jax.ShapeDtypeStruct((nsite, 3), dt),
-            jax.ShapeDtypeStruct((nsite, 3, 3), dt),
-            jax.ShapeDtypeStruct((g, g), bool),
-        )
+        device_sites, nsite = self.device_sites, model.nsite
+        layout = self._layout(device_sites)
+        outs = (jax.ShapeDtypeStruct((max(hi for _, hi in layout.values()),), dt),)
+        if not device_sites:
+            outs += (jax.ShapeDtypeStruct((nsite, 3), dt), jax.ShapeDtypeStruct((nsite, 3, 3), dt))
+        outs += (jax.ShapeDtypeStruct((g, g), bool),)
 
         def callback(*arrays):
-            return self._host(substeps, names, np.dtype(dt), *arrays)
+            return self._host(substeps, names, np.dtype(dt), device_sites, *arrays)
 
-        small, site_xpos, site_xmat, contacts = jax.pure_callback(
+        small, *sites, contacts = jax.pure_callback(
             callback, outs, packed, *[state.params[n] for n in names],
             vmap_method="broadcast_all",
         )
-        f = {k: small[lo:hi].reshape(self._shapes[k]) for k, (lo, hi) in self._slices.items()}
+        f = {k: small[lo:hi].reshape(self._shapes[k]) for k, (lo, hi) in layout.items()}
+        site_xpos, site_xmat = self._site_poses(f["xpos"], f["xmat"]) if device_sites else sites
         return state.replace(
             time=f["time"], qpos=f["qpos"], qvel=f["qvel"], act=f["act"],
             history=f["history"], qacc_warmstart=f["qacc_warmstart"],
             site_xpos=site_xpos, site_xmat=site_xmat, sensordata=f["sensordata"],
             contacts=contacts, diverged=model._diverged(f["qpos"], f["qvel"], f["qacc"]),
         )
+
+    def _site_poses(self, xpos: jax.Array, xmat: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Site poses from body poses, as ``mj_kinematics``.
+
+        Args:
+          xpos: ``[nbody, 3]`` body positions; xmat: ``[nbody, 3, 3]`` body orientations.
+
+        Returns:
+          ``site_xpos [nsite, 3]`` and ``site_xmat [nsite, 3, 3]``.
+        """
+        dt, body = xpos.dtype, self._site_body
+        rot = jnp.take(xmat, body, axis=0, mode="clip")  # [nsite, 3, 3]
+        pos, srot = jnp.asarray(self._site_pos, dt), jnp.asarray(self._site_rot, dt)
+        # unrolled products, not dot (a float32 dot may run at TF32 precision on GPUs) nor
+        # a broadcast-and-sum (4-10x slower on XLA:CPU)
+        site_xpos = jnp.take(xpos, body, axis=0, mode="clip") + sum(
+            rot[:, :, j] * pos[:, None, j] for j in range(3)
+        )
+        site_xmat = sum(rot[:, :, j : j + 1] * srot[:, j : j + 1, :] for j in range(3))
+        return site_xpos, site_xmat
 
     # --- host side ------------------------------------------------------------------------
 
@@ -667,16 +712,18 @@ class _CEngine:
             self._batch = mjbatch.Batch(self._m, nsim=nsim, nthread=self._nthread)
             self._batch.state[:] = self._row0  # the components no call writes
             self._expanded = set()
-            for field in ("qacc", "sensordata", "site_xpos", "site_xmat", "ncon"):
-                self._batch.bind(field)  # outputs are copied only once bound
+            for field in ("qacc", "sensordata", "ncon"):
+                self._batch.bind(field)  # outputs are copied only once bound (C++ side)
         return self._batch
 
-    def _host(self, substeps, names, dtype, packed, *params_in):
+    def _host(self, substeps, names, dtype, device_sites, packed, *params_in):
         lead = np.shape(packed)[:-1]
         n = math.prod(lead)
         g = self._member.shape[1]
         packed = np.reshape(packed, (n, self._nin))
         a, (m0, m1), (u0, u1) = self._in_a, self._mocap, self._mutable
+        bodies = ("qacc", "sensordata") + (("xpos", "xmat") if device_sites else ())
+        site_fields = () if device_sites else ("site_xpos", "site_xmat")
         with self._lock:  # one batch at a time: the Batch is shared
             b = self._get_batch(n)
             ids = None if n == b.nsim else np.arange(n, dtype=np.int32)
@@ -692,6 +739,8 @@ class _CEngine:
             for name in self._expanded - set(names):  # fields a previous call overrode
                 b.expand(name)[:n] = self._base[name]
             self._expanded |= set(names)
+            for field in bodies + site_fields:  # bound before the call fills them
+                b.bind(field)
             if substeps == 0:
                 b.forward(ids)
                 if g:
@@ -703,11 +752,14 @@ class _CEngine:
                 b.step(ids, nstep=substeps)
             with np.errstate(over="ignore", invalid="ignore"):  # diverged envs: inf/NaN
                 small = np.concatenate(
-                    (rows[:n, : self._ctrl_at], b.bind("qacc")[:n], b.bind("sensordata")[:n]),
+                    [rows[:n, : self._ctrl_at]]
+                    + [b.bind(f)[:n].reshape(n, -1) for f in bodies],
                     axis=1, dtype=dtype,
                 )
-                site_xpos = b.bind("site_xpos")[:n].astype(dtype)
-                site_xmat = b.bind("site_xmat")[:n].astype(dtype)
+                sites = [
+                    b.bind(f)[:n].astype(dtype).reshape(lead + shape)
+                    for f, shape in zip(site_fields, ((-1, 3), (-1, 3, 3)))
+                ]
         contacts = np.zeros((n, g, g), bool)
         if g and len(touched):
             start = np.tile(self._row0, (len(touched), 1))
@@ -715,9 +767,8 @@ class _CEngine:
             start[:, m0:m1] = packed[touched, a:]
             self._replay_contacts(touched, start, params, substeps, contacts)
         return (
-            small.reshape(lead + (self._nout,)),
-            site_xpos.reshape(lead + (-1, 3)),
-            site_xmat.reshape(lead + (-1, 3, 3)),
+            small.reshape(lead + small.shape[1:]),
+            *sites,
             contacts.reshape(lead + (g, g)),
         )
 

@@ -191,6 +191,10 @@ def test_c_engine_matches_plain_mujoco_loop(models, rollouts):
         np.testing.assert_allclose(s1.qvel[b], d.qvel, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(s1.sensordata[b], d.sensordata, rtol=1e-6, atol=1e-5)
         np.testing.assert_allclose(s1.time[b], SUBSTEPS * 0.002, rtol=1e-6)
+        # site poses (the engine derives them from the body poses on the JAX side): those of
+        # the last substep's forward pass, to float32 rounding (|x| <= ~1 m, so 1e-6)
+        np.testing.assert_allclose(s1.site_xpos[b], d.site_xpos, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(s1.site_xmat[b].reshape(-1, 9), d.site_xmat, rtol=0, atol=1e-6)
 
 
 def test_params_change_dynamics_identically(rollouts):
@@ -285,6 +289,32 @@ def test_c_engine_unbatched_and_nested_vmap_agree(models):
     np.testing.assert_array_equal(nested.sensordata.reshape(6, -1), flat.sensordata)
     np.testing.assert_array_equal(single.qpos, flat.qpos[4])
     assert single.diverged.shape == ()
+
+
+def test_c_engine_site_poses_from_body_poses_match_mujoco():
+    """``device_sites`` (accelerator default: site poses computed from the body poses in JAX)
+    gives MuJoCo's site poses, as the CPU default (MuJoCo's ``site_xpos``/``site_xmat``)."""
+    m = mujoco.MjModel.from_xml_string(TEST_XML)
+    qpos, qvel, ctrl = _random_states(m, 4, seed=4)
+    out = {}
+    for device_sites in (False, True):
+        model = physics.make_model(TEST_XML, engine="c", contact_groups=GROUPS, nthread=1)
+        model._impl.device_sites = device_sites
+        run = jax.jit(jax.vmap(lambda q, v, u: model.step(model.reset(q, v), u, 3)))
+        out[device_sites] = _np(run(qpos, qvel, ctrl))
+    host, dev = out[False], out[True]
+    np.testing.assert_array_equal(dev.qpos, host.qpos)  # the same simulation
+    np.testing.assert_array_equal(dev.sensordata, host.sensordata)
+    # site "tip" sits 5 cm out along x of link2 with its z axis along that x: a rotated,
+    # offset site, so a wrong composition of body and site frames is visible
+    d = mujoco.MjData(m)
+    for b in range(len(qpos)):
+        d.qpos[:], d.qvel[:], d.ctrl[:] = (np.float32(x[b]) for x in (qpos, qvel, ctrl))
+        mujoco.mj_forward(m, d)
+        mujoco.mj_step(m, d, 3)  # site poses of the last substep's forward pass
+        for s in (dev, host):
+            np.testing.assert_allclose(s.site_xpos[b], d.site_xpos, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(s.site_xmat[b].reshape(-1, 9), d.site_xmat, rtol=0, atol=1e-6)
 
 
 def test_c_engine_thread_count_does_not_change_results():
