@@ -5,7 +5,7 @@ One subprocess (`multidevice_worker.py`) runs everything with 4 emulated devices
 device count is fixed when JAX starts; the tests compare the arrays it writes.
 
 Tolerances: on D devices the batch reductions (losses, gradients, the mean reward) sum in
-another order, so SAC floats differ by float32 rounding (measured: <= 3e-6 after 32 gradient
+another order, so SAC floats differ by float32 rounding (measured: <= 1e-6 after 34 gradient
 steps); everything else -- integers, the GA (no reduction crosses the devices' executions) and
 restored checkpoints (saved unsharded) -- must be equal bit for bit.
 """
