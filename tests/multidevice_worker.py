@@ -75,7 +75,8 @@ def main(out: Path) -> None:
         np.savez(out / f"sac_{d}.npz", **_flat(state))
         if d == 4:
             info["sac_buffer_devices"] = _devices_of(state.buffer.data.obs)
-            info["sac_buffer_shard_rows"] = state.buffer.data.obs.addressable_shards[0].data.shape[0]
+            shard = state.buffer.data.obs.addressable_shards[0]
+            info["sac_buffer_shard_rows"] = shard.data.shape[0]
             info["sac_env_devices"] = _devices_of(state.env_state.obs)
             info["sac_actor_replicated"] = bool(
                 jax.tree.leaves(state.actor_params)[0].sharding.is_fully_replicated
