@@ -9,7 +9,11 @@ Rows, per scene and model variant:
   all cores, with the scene's contact groups (``c``: ``Batch.rollout`` recording ``ncon`` per
   substep, plus a replay of the envs that touched) and without (``c-nogroups``: no contact
   matrix, one ``Batch.step(nstep=substeps)``).
-  ``efficiency = rate / (ncores * r1)`` (target >= 70 %).
+  ``efficiency = rate / (ncores * r1)`` (target >= 70 %). ``--c-devices`` says where the
+  jitted scan around the callback runs: ``cpu`` (the JAX CPU device, as on a CPU-only host,
+  where the ``c`` engine is the default) and/or ``default`` (JAX's default device: on a GPU
+  host the state then lives on the GPU and every call adds device-host copies); on a
+  CPU-only host the two are the same and one row is timed. The row's ``device`` says which.
 * ``mujoco.batch``: ``mujoco.batch.Batch.step`` (MuJoCo's own C++ thread pool, no Python per
   env): the ceiling a host-side engine can reach on these cores, for comparison.
 * ``mjx``: ``jit(lax.scan(vmap(model.step)))`` at each batch size; compile time (lower +
@@ -211,8 +215,16 @@ def bench_mujoco_batch(m: mujoco.MjModel, batch: int, steps: int, nthread: int) 
     return {"rate": batch * steps / (time.perf_counter() - t), "batch": batch, "threads": nthread}
 
 
-def bench_interface(model: physics.Model, batch: int, calls: int, substeps: int) -> dict:
-    """jit(scan over ``calls`` of vmap(model.step)) from a broadcast single-env reset."""
+def bench_interface(
+    model: physics.Model, batch: int, calls: int, substeps: int, device=None
+) -> dict:
+    """jit(scan over ``calls`` of vmap(model.step)) from a broadcast single-env reset.
+
+    ``device``: a ``jax.Device`` to run on (None: JAX's default device).
+    """
+    if device is not None:
+        with jax.default_device(device):
+            return bench_interface(model, batch, calls, substeps)
     qpos, ctrl = initial(model.mj_model, batch)
     one = jax.jit(model.reset)(jnp.asarray(qpos[0]), ctrl=jnp.asarray(ctrl[0]))
     state = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), one)
@@ -241,6 +253,11 @@ def bench_interface(model: physics.Model, batch: int, calls: int, substeps: int)
 def run(args, emit: Callable[[dict], None]) -> None:
     """Time every requested row; ``emit`` receives each as soon as it is measured."""
     ncores = args.nthread or len(os.sched_getaffinity(0))
+    # on a CPU-only host JAX's default device is the CPU: one row, not two identical ones
+    c_devices = list(dict.fromkeys(
+        "cpu" if d == "default" and jax.default_backend() == "cpu" else d
+        for d in args.c_devices
+    ))
     for scene_name in args.scenes:
         scene = load_scene(scene_name)
         if scene is None:
@@ -259,17 +276,20 @@ def run(args, emit: Callable[[dict], None]) -> None:
                 if engine not in args.engines:
                     continue
                 for batch in args.c_batches or [args.c_batch_per_core * ncores]:
-                    if engine == "mujoco.batch":
-                        res = bench_mujoco_batch(m, batch, args.steps * args.substeps, ncores)
-                    else:
-                        groups = scene.contact_groups if engine == "c" else None
-                        model = physics.make_model(m, engine="c", contact_groups=groups,
-                                                   nthread=ncores)
-                        res = bench_interface(model, batch, args.steps, args.substeps)
-                    res["threads"] = ncores
-                    if r1:
-                        res["efficiency"] = res["rate"] / (ncores * r1)
-                    emit({**base, "engine": engine, **res})
+                    for where in c_devices if engine != "mujoco.batch" else ["cpu"]:
+                        if engine == "mujoco.batch":
+                            res = bench_mujoco_batch(m, batch, args.steps * args.substeps, ncores)
+                        else:
+                            groups = scene.contact_groups if engine == "c" else None
+                            model = physics.make_model(m, engine="c", contact_groups=groups,
+                                                       nthread=ncores)
+                            device = jax.devices("cpu")[0] if where == "cpu" else None
+                            res = bench_interface(model, batch, args.steps, args.substeps, device)
+                        res["threads"] = ncores
+                        res["device"] = where
+                        if r1:
+                            res["efficiency"] = res["rate"] / (ncores * r1)
+                        emit({**base, "engine": engine, **res})
             if "mjx" in args.engines:
                 model = physics.make_model(m, engine="mjx", contact_groups=scene.contact_groups)
                 for batch in args.batches:
@@ -277,15 +297,16 @@ def run(args, emit: Callable[[dict], None]) -> None:
                     emit({**base, "engine": "mjx", **res})
 
 
-_HEADER = f"{'scene':<13} {'variant':<22} {'engine':<15} {'batch':>7} {'steps/s':>12} " \
-          f"{'compile s':>9} {'eff.':>6} {'div.':>5}"
+_HEADER = f"{'scene':<13} {'variant':<22} {'engine':<15} {'device':<7} {'batch':>7} " \
+          f"{'steps/s':>12} {'compile s':>9} {'eff.':>6} {'div.':>5}"
 
 
 def _print(row: dict) -> None:
     eff = f"{100 * row['efficiency']:5.1f}%" if "efficiency" in row else ""
     comp = f"{row['compile_s']:9.1f}" if "compile_s" in row else ""
     div = str(row.get("diverged", ""))
-    print(f"{row['scene']:<13} {row['variant']:<22} {row['engine']:<15} {row['batch']:>7} "
+    print(f"{row['scene']:<13} {row['variant']:<22} {row['engine']:<15} "
+          f"{row.get('device', ''):<7} {row['batch']:>7} "
           f"{row['rate']:>12,.0f} {comp:>9} {eff:>6} {div:>5}", flush=True)
 
 
@@ -301,6 +322,9 @@ def main(argv=None) -> None:
     p.add_argument("--c-batches", nargs="+", type=int, default=None,
                    help="C-engine batch sizes (default: --c-batch-per-core x cores)")
     p.add_argument("--c-batch-per-core", type=int, default=16)
+    p.add_argument("--c-devices", nargs="+", default=["cpu", "default"],
+                   choices=["cpu", "default"],
+                   help="where the c rows' jitted scan runs (see above)")
     p.add_argument("--steps", type=int, default=100, help="calls per timed scan")
     p.add_argument("--substeps", type=int, default=10, help="physics steps per call")
     p.add_argument("--variants", nargs="+", default=["base"],

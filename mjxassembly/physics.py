@@ -571,8 +571,9 @@ class _CEngine:
       site poses and ``contacts``; the JAX side slices ``small`` and computes ``diverged``
       with the same function as the MJX engine.
     * Site poses, two ways with the same result (to float32 rounding): where the JAX arrays
-      live on an accelerator (``device_sites``, the default when JAX's default backend is not
-      the CPU), ``small`` also carries the body poses ``xpos [nbody, 3], xmat [nbody, 3, 3]``
+      live on an accelerator (``device_sites``; by default when the device JAX puts new arrays
+      on, ``jax.default_device`` or else the default backend, is not a CPU), ``small`` also
+      carries the body poses ``xpos [nbody, 3], xmat [nbody, 3, 3]``
       and the device computes the site poses from them as ``mj_kinematics`` does
       (`_site_poses`; a site is fixed in its body). The installation scene has 114 sites on
       20 bodies, so this moves 240 floats per env instead of 1,368 through the host-device
@@ -582,11 +583,15 @@ class _CEngine:
       ``site_xmat`` come from MuJoCo as two more outputs.
 
     Contacts: with contact groups, the substeps run through ``Batch.rollout`` recording
-    ``ncon`` after each substep (still in C++). Envs whose substeps all had ``ncon == 0``
-    have no contact; the others (rare in the robot scenes: contacts there are collisions)
-    are re-simulated from the same start state on one ``MjData`` substep by substep to read
-    the geom pairs with ``dist < 0``. ``Batch`` is bit-identical to a loop over one
-    ``MjData`` per env, so the replay sees the very same contacts.
+    ``ncon`` and ``qpos`` after each substep (still in C++). The contacts of substep ``k``
+    are those of its forward pass, i.e. of ``qpos`` before it (the start state for ``k = 0``,
+    the record of substep ``k - 1`` after), and depend on nothing else that changes within
+    a call (mocap poses are held; no `PARAM_FIELDS` field enters collision detection). So
+    for each (env, substep) with ``ncon > 0`` -- rare in the robot scenes, where contacts are
+    collisions -- one ``mj_kinematics`` + ``mj_collision`` on one ``MjData`` (about 7 us,
+    against 60 us for ``mj_forward`` on the installation scene) recomputes exactly that
+    substep's contacts, bit-identical since ``Batch`` is bit-identical to a loop over one
+    ``MjData`` per env, and the geom pairs with ``dist < 0`` give the matrix.
     """
 
     _IN = ("time", "qpos", "qvel", "act", "history", "qacc_warmstart", "ctrl",
@@ -599,15 +604,15 @@ class _CEngine:
     def __init__(self, model: Model, nthread: int):
         self._model = model
         self._nthread = nthread
-        self.device_sites = jax.default_backend() != "cpu"
-        """Site poses from the body poses on the JAX side (read when a call is traced)."""
+        self.device_sites: Optional[bool] = None
+        """Site poses from the body poses on the JAX side; None: where JAX places arrays on an
+        accelerator (read when a call is traced)."""
         m = copy.copy(model.mj_model)
         # both engines hand a bad state back (the flag marks it) instead of resetting it
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self._m = m
         self._base = {name: np.array(getattr(m, name)) for name in PARAM_FIELDS}
-        self._replay = mujoco.MjData(m)  # the contact replay's data (one batch at a time)
-        self._replay_model = copy.copy(m)  # the replay's model, params written per env
+        self._replay = mujoco.MjData(m)  # the contact recomputation's data (under the lock)
         self._spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._row0 = np.empty(mujoco.mj_stateSize(m, self._spec))
         # defaults of the components the state does not carry
@@ -642,7 +647,11 @@ class _CEngine:
         for i in range(m.nsite):
             mujoco.mju_quat2Mat(self._site_rot[i], m.site_quat[i])
         self._site_rot = self._site_rot.reshape(m.nsite, 3, 3)
-        self._nin = sum(math.prod(self._shapes[f]) for f in self._IN)
+        self._slices_in, at = {}, 0
+        for f in self._IN:
+            self._slices_in[f] = (at, at + math.prod(self._shapes[f]))
+            at = self._slices_in[f][1]
+        self._nin = at
         if self._nin != self._in_a + self._mocap[1] - self._mocap[0]:
             raise AssertionError("C engine: unexpected mjSTATE_INTEGRATION layout")
 
@@ -660,6 +669,10 @@ class _CEngine:
         packed = jnp.concatenate([jnp.ravel(getattr(state, f)).astype(dt) for f in self._IN])
         names = tuple(sorted(state.params))
         device_sites, nsite = self.device_sites, model.nsite
+        if device_sites is None:
+            device = jax.config.jax_default_device  # None, a Device or a platform name
+            platform = getattr(device, "platform", device) or jax.default_backend()
+            device_sites = str(platform).lower() != "cpu"
         layout = self._layout(device_sites)
         outs = (jax.ShapeDtypeStruct((max(hi for _, hi in layout.values()),), dt),)
         if not device_sites:
@@ -732,22 +745,20 @@ class _CEngine:
             rows[:n, m0:m1] = packed[:, a:]
             if u1 > u0:
                 rows[:n, u0:u1] = self._row0[u0:u1]
-            params = {}
             for name, p in zip(names, params_in):
-                params[name] = np.reshape(p, (n,) + self._base[name].shape)
-                b.expand(name)[:n] = params[name]
+                b.expand(name)[:n] = np.reshape(p, (n,) + self._base[name].shape)
             for name in self._expanded - set(names):  # fields a previous call overrode
                 b.expand(name)[:n] = self._base[name]
             self._expanded |= set(names)
             for field in bodies + site_fields:  # bound before the call fills them
                 b.bind(field)
+            qrec = None  # [n, substeps, nq]: qpos after each substep
             if substeps == 0:
                 b.forward(ids)
-                if g:
-                    touched = np.flatnonzero(b.bind("ncon")[:n] > 0)
+                ncon = b.bind("ncon")[:n, None]  # [n, 1]
             elif g:
-                ncon = b.rollout(substeps, record=("ncon",), ids=ids)["ncon"]
-                touched = np.flatnonzero((ncon > 0).any(axis=1))
+                rec = b.rollout(substeps, record=("ncon", "qpos"), ids=ids)
+                ncon, qrec = rec["ncon"], rec["qpos"]
             else:
                 b.step(ids, nstep=substeps)
             with np.errstate(over="ignore", invalid="ignore"):  # diverged envs: inf/NaN
@@ -760,40 +771,42 @@ class _CEngine:
                     b.bind(f)[:n].astype(dtype).reshape(lead + shape)
                     for f, shape in zip(site_fields, ((-1, 3), (-1, 3, 3)))
                 ]
-        contacts = np.zeros((n, g, g), bool)
-        if g and len(touched):
-            start = np.tile(self._row0, (len(touched), 1))
-            start[:, :a] = packed[touched, :a]
-            start[:, m0:m1] = packed[touched, a:]
-            self._replay_contacts(touched, start, params, substeps, contacts)
+            contacts = np.zeros((n, g, g), bool)
+            if g:
+                hits = np.argwhere(ncon > 0)  # (env, substep), by env
+                if len(hits):
+                    self._contacts(hits, packed, qrec, contacts)
         return (
             small.reshape(lead + small.shape[1:]),
             *sites,
             contacts.reshape(lead + (g, g)),
         )
 
-    def _replay_contacts(self, envs, start, params, substeps, contacts):
-        """Contact matrices of ``envs`` by re-running their substeps one at a time.
+    def _contacts(self, hits, packed, qrec, contacts) -> None:
+        """Write the contact matrices of the (env, substep) pairs ``hits`` into ``contacts``.
 
-        ``start[k]`` is the ``mjSTATE_INTEGRATION`` row of ``envs[k]`` before the call.
+        Args:
+          hits: ``[h, 2]`` (env, substep) with contacts, sorted by env.
+          packed: ``[n, nin]`` the call's input rows (start ``qpos`` and the mocap poses).
+          qrec: ``[n, substeps, nq]`` ``qpos`` after each substep (None for a forward call).
+          contacts: ``[n, G, G]`` bool, all False, written in place.
         """
-        m, d, member = self._replay_model, self._replay, self._member
-        for name, base in self._base.items():
-            getattr(m, name)[...] = base
-        for k, b in enumerate(envs):
-            for name, value in params.items():
-                getattr(m, name)[...] = value[b]
-            mujoco.mj_setState(m, d, start[k], self._spec)
-            hits = []
-            for _ in range(max(substeps, 1)):
-                if substeps == 0:
-                    mujoco.mj_forward(m, d)
-                else:
-                    mujoco.mj_step(m, d)
-                if d.ncon:
-                    con = d.contact
-                    hits.append(con.geom[con.dist < 0])
-            pairs = np.concatenate(hits) if hits else np.zeros((0, 2), int)
-            if len(pairs):
-                hit = member[pairs[:, 0]].T.astype(np.int32) @ member[pairs[:, 1]]
-                contacts[b] = (hit > 0) | (hit.T > 0)
+        m, d, member = self._m, self._replay, self._member
+        q0, a, nmocap = self._slices_in["qpos"], self._in_a, m.nmocap
+        envs, pairs, env = [], [], -1
+        for e, k in hits:
+            if e != env:
+                env = e
+                d.mocap_pos[:] = packed[e, a : a + 3 * nmocap].reshape(nmocap, 3)
+                d.mocap_quat[:] = packed[e, a + 3 * nmocap :].reshape(nmocap, 4)
+            d.qpos[:] = packed[e, q0[0] : q0[1]] if k == 0 else qrec[e, k - 1]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            con = d.contact
+            geom = con.geom[con.dist < 0]
+            pairs.append(geom)
+            envs.append(np.full(len(geom), e))
+        geom, env = np.concatenate(pairs), np.concatenate(envs)
+        hit = member[geom[:, 0], :, None] & member[geom[:, 1], None, :]  # [p, G, G]
+        np.logical_or.at(contacts, env, hit)
+        contacts |= contacts.transpose(0, 2, 1)

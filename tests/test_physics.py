@@ -346,6 +346,50 @@ def test_c_engine_restores_overridden_fields_between_calls(models):
 # --- contacts and mocap, hand-built -------------------------------------------------------
 
 
+def test_c_engine_contacts_cover_every_substep(models):
+    """A contact seen by one substep's forward pass only, at any substep, is reported.
+
+    The straight arm (q2 = 0) swings at 40 rad/s about the shoulder (0, 0, 0.6), so the
+    hand centre runs on a circle of radius 0.55 and turns ~0.08 rad per 2 ms substep. The
+    obstacle ball (r 0.1) sits 0.699 m from the shoulder at angle 0.2 rad below the
+    horizontal: at closest approach the centres are 0.699 - 0.55 = 0.149 m apart, less
+    than 0.05 + 0.1 = 0.15 (1 mm penetration), and they penetrate only while the hand angle
+    is within arccos((0.55^2 + 0.699^2 - 0.15^2) / (2 * 0.55 * 0.699)) = 0.028 rad of 0.2,
+    a window narrower than one substep's turn. So depending on the start angle exactly one
+    substep touches (which one, the plain MuJoCo loop below says) or none does (the
+    swing steps over the window); only a union over every substep's own contacts is right.
+    """
+    model = models["c"]
+    m = mujoco.MjModel.from_xml_string(TEST_XML)
+    arm, obst = model.group_id("arm"), model.group_id("obst")
+    centre = np.float32([0.699 * np.cos(0.2), 0.0, 0.6 - 0.699 * np.sin(0.2)])
+    q0 = np.array([0.18, 0.12, 0.04, -0.04, -0.12, -0.08])
+    qpos = np.stack([q0, np.zeros_like(q0)], 1)
+    qvel = np.stack([np.full_like(q0, 40.0), np.zeros_like(q0)], 1)
+    touching = []  # the substeps whose forward pass penetrates, per env (plain MuJoCo)
+    d = mujoco.MjData(m)
+    for b in range(len(q0)):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = np.float32(qpos[b]), np.float32(qvel[b]), np.float32(qpos[b])
+        d.mocap_pos[0] = centre
+        mujoco.mj_forward(m, d)
+        touching.append([])
+        for k in range(10):
+            mujoco.mj_step(m, d)  # d.contact: this substep's forward pass
+            if (d.contact.dist < 0).any():
+                touching[-1].append(k)
+    assert touching == [[0], [1], [2], [3], [4], []], touching
+
+    def run(q, v):
+        s = model.replace_mocap(model.reset(q, v, ctrl=q), centre[None], np.float32([[1, 0, 0, 0]]))
+        return model.step(s, q, 10)
+
+    got = np.asarray(jax.jit(jax.vmap(run))(qpos, qvel).contacts)
+    expected = np.zeros_like(got)
+    expected[:5, arm, obst] = expected[:5, obst, arm] = True
+    np.testing.assert_array_equal(got, expected)
+
+
 def test_contact_matrix_and_replace_mocap(models):
     """With q = 0 the hand sphere (r 0.05) is centred at (0.55, 0, 0.6).
 
