@@ -65,7 +65,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
     p.add_argument("--obs-dtype", choices=("float32", "bfloat16", "float16"), default="float32",
                    help="replay-buffer storage of observations")
-    p.add_argument("--eval-interval", type=int, default=50_000, help="env steps between evals")
+    p.add_argument("--eval-interval", type=int,
+                   help="env steps between deterministic evaluations (default: steps / 20, so "
+                        "every run logs and plots 20 evaluations)")
     p.add_argument("--checkpoint-interval", type=int, default=100_000,
                    help="env steps between checkpoints")
     p.add_argument("--reward", choices=("r1", "r2", "r3"), default="r3",
@@ -96,7 +98,7 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         grad_updates_per_step=pick(args.grad_updates, d["grad_updates"][device]),
         episode_length=d["episode_length"],
         epochs_per_chunk=max(1, min(1000, steps // (20 * num_envs))),  # >= 20 reports a run
-        eval_interval=args.eval_interval,
+        eval_interval=pick(args.eval_interval, max(steps // 20, num_envs)),
         checkpoint_interval=args.checkpoint_interval,
         seed=args.seed,
     )

@@ -10,6 +10,7 @@ and critic loss (Figs. 31, 34), against episodes, as PNGs.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
@@ -119,13 +120,11 @@ def read_csv(path: str | Path) -> dict[str, list[float]]:
     return {c: [cell(r, c) for r in rows] for c in columns}
 
 
-def _plot(
-    ax, x: Sequence[float], ys: Iterable[tuple[Sequence[float], str]], xlabel: str, ylabel: str
-):
-    for y, label in ys:
-        points = [(a, b) for a, b in zip(x, y) if math.isfinite(a) and math.isfinite(b)]
+def _plot(ax, series: Iterable["Series"], xlabel: str, ylabel: str):
+    for ser in series:
+        points = [(a, b) for a, b in zip(ser.x, ser.y) if math.isfinite(a) and math.isfinite(b)]
         if points:
-            ax.plot(*zip(*points), label=label)
+            ax.plot(*zip(*points), ser.style, label=ser.label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
@@ -133,52 +132,109 @@ def _plot(
         ax.legend()
 
 
+@dataclasses.dataclass(frozen=True)
+class Series:
+    """One line of a figure: ``x``, ``y`` (NaN where the row has no value), its legend label
+    and matplotlib format string (evaluations, logged only every ``eval_interval`` steps, get
+    markers so that a single evaluation is visible too)."""
+
+    label: str
+    x: Sequence[float]
+    y: Sequence[float]
+    style: str = "-"
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure:
+    """One PNG of `plot_sac_training`: file name, title, y label, lines, and the curriculum
+    stage changes as ``(x positions, labels)`` (drawn as dashed vertical lines)."""
+
+    name: str
+    title: str
+    ylabel: str
+    series: tuple[Series, ...]
+    stages: tuple[tuple[float, ...], tuple[str, ...]] = ((), ())
+
+
+def sac_training_figures(data: Mapping[str, Sequence[float]]) -> tuple[str, list[Figure]]:
+    """The figures of `plot_sac_training` for a CSV read back by `read_csv`, without drawing:
+    ``(x label, figures)``.
+
+    The x axis is finished episodes (env steps if none has finished yet). Training curves are
+    over the last 100 episodes (``training/*``); the deterministic evaluations (``eval/*``, one
+    row per evaluation) are drawn with markers; stage changes come from the logged
+    ``curriculum/stage_number`` (`mjxassembly.curriculum.stage_change_markers`).
+    """
+    episodes = list(data.get("training/episodes", []))
+    if episodes and any(e > 0 for e in episodes if math.isfinite(e)):
+        x_key, xlabel = "training/episodes", "episodes"
+    else:
+        x_key, xlabel = "step", "env steps"
+    x = list(data.get(x_key, []))
+    stages: tuple[tuple[float, ...], tuple[str, ...]] = ((), ())
+    if "curriculum/stage_number" in data:
+        from mjxassembly.curriculum import stage_change_markers
+
+        rows = [
+            {"x": a, "stage": b} for a, b in zip(x, data["curriculum/stage_number"])
+            if math.isfinite(a) and math.isfinite(b)
+        ]
+        steps, labels = stage_change_markers(rows, step_key="x", stage_key="stage")
+        stages = (tuple(steps[1:]), tuple(labels[1:]))  # the first row is the start, not a change
+
+    def series(key: str, label: str, style: str = "-") -> list[Series]:
+        return [Series(label, x, list(data[key]), style)] if key in data else []
+
+    figures = []
+    if "training/success_rate" in data or "eval/success_rate" in data:
+        figures.append(Figure(
+            "success_rate.png", "Success rate per 100 episodes", "success rate",
+            tuple(series("training/success_rate", "training (last 100 episodes)")
+                  + series("eval/success_rate", "evaluation (deterministic)", "o-")),
+            stages,
+        ))
+    figures.append(Figure(
+        "mean_reward.png", "Mean reward", "episode return",
+        tuple(series("training/episode_reward", "training (last 100 episodes)")
+              + series("eval/episode_reward", "evaluation (deterministic)", "o-")),
+        stages,
+    ))
+    figures.append(Figure(
+        "loss.png", "Actor and critic loss", "loss",
+        tuple(series("training/actor_loss", "actor loss")
+              + series("training/critic_loss", "critic loss")),
+        stages,
+    ))
+    return xlabel, figures
+
+
 def plot_sac_training(csv_path: str | Path, out_dir: str | Path, title: str = "") -> list[Path]:
     """PNG figures of a SAC run from its CSV log, like the thesis's Figs. 26-35.
 
-    Writes ``success_rate.png`` (success rate over the last 100 episodes, if the env reports
-    success), ``mean_reward.png`` (mean return of the last 100 episodes and the evaluation
-    return) and ``loss.png`` (actor and critic loss), against finished episodes (env steps if
-    no episode has finished). Returns the written paths.
+    Writes ``success_rate.png`` (success rate over the last 100 episodes and of the
+    evaluations, if the env reports success), ``mean_reward.png`` (mean return of the last 100
+    episodes and the evaluation return) and ``loss.png`` (actor and critic loss), against
+    finished episodes (env steps if no episode has finished), with the curriculum's stage
+    changes marked (see `sac_training_figures`). Returns the written paths.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = read_csv(csv_path)
+    from mjxassembly.curriculum import plot_stage_markers
+
+    xlabel, figures = sac_training_figures(read_csv(csv_path))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    episodes = data.get("training/episodes", [])
-    if episodes and any(e > 0 for e in episodes if math.isfinite(e)):
-        x, xlabel = episodes, "episodes"
-    else:
-        x, xlabel = data.get("step", []), "env steps"
-    figures = []
-    if "training/success_rate" in data:
-        figures.append((
-            "success_rate.png", "Success rate per 100 episodes",
-            [(data["training/success_rate"], "success rate")], "success rate",
-        ))
-    figures.append((
-        "mean_reward.png", "Mean reward",
-        [(data.get("training/episode_reward", []), "training (last 100 episodes)"),
-         (data.get("eval/episode_reward", []), "evaluation (deterministic)")],
-        "episode return",
-    ))
-    figures.append((
-        "loss.png", "Actor and critic loss",
-        [(data.get("training/actor_loss", []), "actor loss"),
-         (data.get("training/critic_loss", []), "critic loss")],
-        "loss",
-    ))
     written = []
-    for name, fig_title, ys, ylabel in figures:
+    for spec in figures:
         fig, ax = plt.subplots(figsize=(7, 4))
-        _plot(ax, x, ys, xlabel, ylabel)
-        ax.set_title(f"{title}: {fig_title}" if title else fig_title)
+        _plot(ax, spec.series, xlabel, spec.ylabel)
+        plot_stage_markers(ax, *spec.stages)
+        ax.set_title(f"{title}: {spec.title}" if title else spec.title)
         fig.tight_layout()
-        fig.savefig(out_dir / name, dpi=120)
+        fig.savefig(out_dir / spec.name, dpi=120)
         plt.close(fig)
-        written.append(out_dir / name)
+        written.append(out_dir / spec.name)
     return written

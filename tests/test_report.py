@@ -35,6 +35,34 @@ def test_plots_like_the_thesis_figures(tmp_path):
     assert all(p.stat().st_size > 5000 for p in paths)
 
 
+def test_figures_show_single_evaluations_and_mark_stage_changes(tmp_path):
+    # Five chunks; one evaluation at the fourth; the curriculum moves from stage 1 to stage 2
+    # at the third chunk (episodes 300) and to the inserted stage 2.5 at the fifth (500).
+    sink = report.CSVSink(tmp_path / "m.csv")
+    stages = [1.0, 1.0, 2.0, 2.0, 2.5]
+    for i in range(1, 6):
+        row = {
+            "training/episodes": 100 * i, "training/success_rate": 0.1 * i,
+            "training/episode_reward": float(i), "training/actor_loss": 1.0,
+            "training/critic_loss": 2.0, "curriculum/stage_number": stages[i - 1],
+        }
+        if i == 4:
+            row.update({"eval/episode_reward": 7.0, "eval/success_rate": 0.5})
+        sink(1000 * i, row)
+    xlabel, figures = report.sac_training_figures(report.read_csv(tmp_path / "m.csv"))
+    assert xlabel == "episodes"
+    by_name = {f.name: f for f in figures}
+    for name, key_value in (("success_rate.png", 0.5), ("mean_reward.png", 7.0)):
+        fig = by_name[name]
+        (ev,) = [s for s in fig.series if s.label.startswith("evaluation")]
+        points = [(x, y) for x, y in zip(ev.x, ev.y) if not math.isnan(y)]
+        assert points == [(400.0, key_value)]
+        assert "o" in ev.style  # a single evaluation point is drawn as a marker
+        assert fig.stages == ((300.0, 500.0), ("stage 2", "stage 2.5"))
+    paths = report.plot_sac_training(tmp_path / "m.csv", tmp_path)
+    assert sorted(p.name for p in paths) == ["loss.png", "mean_reward.png", "success_rate.png"]
+
+
 def test_fan_out_calls_every_sink_in_order():
     calls = []
     sink = report.fan_out(lambda s, m: calls.append(("a", s)), None, lambda s, m: calls.append(("b", s)))
