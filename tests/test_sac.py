@@ -332,6 +332,21 @@ def test_self_resetting_env_transitions(with_next_obs):
     assert int(state.episodes) == 2
 
 
+def test_time_limit_is_terminal_without_truncation_bootstrap():
+    # bootstrap_truncation=False: the time-limit end (every third step) is terminal, discount
+    # 0, and the row stays in the critic loss (its successor is not used), even without
+    # info["next_obs"].
+    config = SACConfig(
+        num_envs=1, num_timesteps=100, batch_size=4, hidden_sizes=(4,), buffer_size=100,
+        learning_starts=50, epochs_per_chunk=6, episode_length=1000, bootstrap_truncation=False,
+    )
+    trainer = get_trainer(SelfResettingEnv(with_next_obs=False), config)
+    state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 6)
+    data = jax.tree.map(lambda x: np.asarray(x[:6]), state.buffer.data)
+    np.testing.assert_array_equal(data.discount, [1, 1, 0, 1, 1, 0])
+    np.testing.assert_array_equal(data.weight, np.ones(6))
+
+
 # ----- success window and LR strategy ------------------------------------------------------
 
 

@@ -15,7 +15,8 @@ the initial learning rate. The outcomes ring lives on the device and the rate is
 the optimiser state (``optax.inject_hyperparams``), so nothing recompiles when it changes.
 
 Episode ends: ``state.done`` ends an episode; ``info["truncation"]`` (Brax's convention) marks
-a time-limit end, which is bootstrapped, while any other end is terminal. Envs that do not reset
+a time-limit end, which is bootstrapped (unless ``bootstrap_truncation`` is off), while any other
+end is terminal. Envs that do not reset
 themselves are reset here with fresh keys; envs that do (Brax's ``AutoResetWrapper``, or an env
 with ``auto_reset = True`` such as `mjxassembly.envs.installation.InstallationEnv`) keep their
 own reset. Their ``obs`` after ``done`` belongs to the new episode, so the stored successor is
@@ -76,6 +77,13 @@ class SACConfig:
         discount: gamma (thesis: 0.99).
         tau: Polyak rate of the target critics (thesis: 0.02).
         reward_scale: factor applied to rewards in the critic target.
+        bootstrap_truncation: whether a time-limit end (``info["truncation"]`` or
+            ``episode_length``) is bootstrapped through its successor (True, for a limit that
+            only cuts an unbounded task into episodes) or is terminal like any other end
+            (False, for a task whose horizon is part of it, e.g. the installation task, whose
+            rewards R2/R3 count the steps left to the limit, Eq. (3-12) of the thesis, and
+            whose every step pays a positive reward: bootstrapped, never ending is worth about
+            as much as succeeding).
         buffer_size: replay capacity in transitions (thesis: 10^6).
         obs_dtype: storage dtype of buffered observations: "float32", "bfloat16" or "float16".
         learning_starts: stored transitions before gradient steps begin; until then actions are
@@ -110,6 +118,7 @@ class SACConfig:
     discount: float = 0.99
     tau: float = 0.02
     reward_scale: float = 1.0
+    bootstrap_truncation: bool = True
     buffer_size: int = 1_000_000
     obs_dtype: str = "float32"
     learning_starts: int = 1_000
@@ -573,6 +582,8 @@ class Trainer:
             time_up = (length >= c.episode_length) & ~done
             truncated = truncated | time_up
             done = done | time_up
+        if not c.bootstrap_truncation:  # the horizon is part of the task: its end is terminal
+            truncated = zeros
         terminal = done & ~truncated
         # A self-resetting env's obs after `done` is the new episode's: bootstrap through the
         # true successor in info["next_obs"] if the env provides it, else drop truncated rows
