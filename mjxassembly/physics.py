@@ -733,7 +733,9 @@ class _CEngine:
         lead = np.shape(packed)[:-1]
         n = math.prod(lead)
         g = self._member.shape[1]
-        packed = np.reshape(packed, (n, self._nin))
+        # the callback may get jax Arrays (jax 0.10 on CPU does): indexing one is a dispatched
+        # JAX op (~50 us), so view them as numpy first
+        packed = np.asarray(packed).reshape(n, self._nin)
         a, (m0, m1), (u0, u1) = self._in_a, self._mocap, self._mutable
         bodies = ("qacc", "sensordata") + (("xpos", "xmat") if device_sites else ())
         site_fields = () if device_sites else ("site_xpos", "site_xmat")
@@ -746,7 +748,7 @@ class _CEngine:
             if u1 > u0:
                 rows[:n, u0:u1] = self._row0[u0:u1]
             for name, p in zip(names, params_in):
-                b.expand(name)[:n] = np.reshape(p, (n,) + self._base[name].shape)
+                b.expand(name)[:n] = np.asarray(p).reshape((n,) + self._base[name].shape)
             for name in self._expanded - set(names):  # fields a previous call overrode
                 b.expand(name)[:n] = self._base[name]
             self._expanded |= set(names)
