@@ -13,7 +13,8 @@ motion; "one of the manipulator end-effectors gives no IK solution" ends an epis
 * :func:`velocity_ik` -- damped least squares with explicit failure criteria
   (:class:`IKFailure`).
 * :func:`solve_ik`, :func:`solve_ik_multistart` -- iterative position (and orientation) IK
-  with a bounded loop, from one or several starts.
+  with a bounded loop, from one or several starts; :func:`solve_ik_steps` -- a few of its
+  iterations without a loop, to spread a solve over calls.
 * :func:`ptp`, :func:`lin`, :func:`min_duration` -- the two motion generators.
 
 Every function works on one robot configuration (no batch axes) and is jit- and vmap-safe:
@@ -56,6 +57,7 @@ __all__ = [
     "ptp",
     "solve_ik",
     "solve_ik_multistart",
+    "solve_ik_steps",
     "velocity_ik",
 ]
 
@@ -644,32 +646,39 @@ def _pose_residual(chain, q, target_pos, target_rot):
     return err_pos, jnp.linalg.norm(err_rot), jnp.concatenate([err_pos, err_rot]), jac
 
 
-def _solve(chain, q0, target_pos, target_rot, config):
-    """Bounded DLS iterations; returns ``(q, pos_error, rot_error, iterations)``."""
-    lower, upper = _limits(chain, config.joint_limits, q0.dtype)
-    lam2 = config.damping**2
+def _converged(err_pos, rot_err, config):
+    return (jnp.linalg.norm(err_pos) <= config.pos_tol) & (rot_err <= config.rot_tol)
 
-    def converged(err_pos, rot_err):
-        return (jnp.linalg.norm(err_pos) <= config.pos_tol) & (rot_err <= config.rot_tol)
+
+def _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config):
+    """One damped-least-squares iteration of :func:`solve_ik` from ``q`` with its residual
+    ``err`` [m] and Jacobian ``jac`` [m, n]; returns ``(q, err_pos, rot_err, err, jac)`` at the
+    new ``q``."""
+    m = jac.shape[0]
+    # Sugihara's error-dependent damping: large steps far away, Gauss-Newton close by.
+    damp = config.damping**2 + 0.5 * jnp.dot(err, err)
+    dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damp * jnp.eye(m, dtype=q.dtype), err)
+    dq = dq / jnp.maximum(jnp.max(jnp.abs(dq)) / config.max_step, 1.0)
+    q = jnp.clip(q + dq, lower, upper)
+    return (q, *_pose_residual(chain, q, target_pos, target_rot))
+
+
+def _solve(chain, q0, target_pos, target_rot, config):
+    """Bounded DLS iterations; returns ``(q, pos_error, rot_error, iterations, converged)``."""
+    lower, upper = _limits(chain, config.joint_limits, q0.dtype)
 
     def cond(state):
         i, _, err_pos, rot_err, _, _ = state
-        return (i < config.max_iters) & ~converged(err_pos, rot_err)
+        return (i < config.max_iters) & ~_converged(err_pos, rot_err, config)
 
     def body(state):
         i, q, _, _, err, jac = state
-        m = jac.shape[0]
-        # Sugihara's error-dependent damping: large steps far away, Gauss-Newton close by.
-        damp = lam2 + 0.5 * jnp.dot(err, err)
-        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damp * jnp.eye(m, dtype=q.dtype), err)
-        dq = dq / jnp.maximum(jnp.max(jnp.abs(dq)) / config.max_step, 1.0)
-        q = jnp.clip(q + dq, lower, upper)
-        return (i + 1, q, *_pose_residual(chain, q, target_pos, target_rot))
+        return (i + 1, *_dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config))
 
     q0 = jnp.clip(q0, lower, upper)
     state = (jnp.int32(0), q0, *_pose_residual(chain, q0, target_pos, target_rot))
     i, q, err_pos, rot_err, _, _ = jax.lax.while_loop(cond, body, state)
-    return q, jnp.linalg.norm(err_pos), rot_err, i, converged(err_pos, rot_err)
+    return q, jnp.linalg.norm(err_pos), rot_err, i, _converged(err_pos, rot_err, config)
 
 
 def _check_target(target_pos, target_rot, dtype):
@@ -717,6 +726,52 @@ def solve_ik(chain, q0, target_pos, target_rot=None, config=SolveConfig()):
         ~converged, IKFailure.NOT_CONVERGED
     )
     info = SolveInfo(code=code, pos_error=pos_error, rot_error=rot_error, iterations=iterations)
+    return q, code == 0, info
+
+
+def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None,
+                   config=SolveConfig()):
+    """At most ``n_iters`` iterations of :func:`solve_ik` from ``q``, without a loop.
+
+    The same damped-least-squares iteration as :func:`solve_ik`, unrolled ``n_iters`` times
+    (static) and frozen once within tolerance, so a solve can be spread over several calls:
+    continue from the returned ``q`` (``config.max_iters`` is not used; the caller bounds the
+    total). A fixed, small iteration count has no data-dependent loop, which under ``vmap`` on
+    a GPU runs as many iterations as its slowest element and synchronises with the host at
+    every one.
+
+    Args:
+      chain, target_pos, target_rot, config: as :func:`solve_ik`.
+      q: [n] current iterate (rad).
+      n_iters: static int >= 1, iterations of this call.
+      budget: optional [] int, iterations allowed in this call (``min(budget, n_iters)`` are
+        taken), e.g. what is left of a total bound; None: ``n_iters``.
+
+    Returns:
+      ``q`` [n], ``ok`` [] bool and ``info`` :class:`SolveInfo` as :func:`solve_ik` (for the
+      state after this call; ``iterations`` counts this call's iterations only).
+    """
+    if isinstance(n_iters, bool) or not isinstance(n_iters, int) or n_iters < 1:
+        raise ValueError(f"n_iters must be a Python int >= 1, got {n_iters!r}")
+    q = _check_q(chain, q)
+    target_pos, target_rot = _check_target(target_pos, target_rot, q.dtype)
+    lower, upper = _limits(chain, config.joint_limits, q.dtype)
+    limit = jnp.int32(n_iters) if budget is None else jnp.minimum(jnp.asarray(budget, jnp.int32), n_iters)
+    q = jnp.clip(q, lower, upper)
+    state = (q, *_pose_residual(chain, q, target_pos, target_rot))
+    taken = jnp.int32(0)
+    for i in range(n_iters):
+        q, err_pos, rot_err, err, jac = state
+        active = (i < limit) & ~_converged(err_pos, rot_err, config)
+        new = _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config)
+        state = jax.tree.map(lambda a, b: jnp.where(active, a, b), new, state)
+        taken = taken + active.astype(jnp.int32)
+    q, err_pos, rot_err, _, _ = state
+    converged = _converged(err_pos, rot_err, config)
+    code = _flag(_out_of_reach(chain, target_pos, 0.0), IKFailure.OUT_OF_REACH) | _flag(
+        ~converged, IKFailure.NOT_CONVERGED
+    )
+    info = SolveInfo(code=code, pos_error=jnp.linalg.norm(err_pos), rot_error=rot_err, iterations=taken)
     return q, code == 0, info
 
 

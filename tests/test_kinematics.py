@@ -479,6 +479,30 @@ def test_solve_ik_position_only_and_unreachable():
     assert 0.5 * chain.reach - 1e-6 <= float(info.pos_error) < start_error
 
 
+def test_solve_ik_steps_spread_over_calls_equals_solve_ik():
+    # Four calls of 3 unrolled iterations (budget 10 in all: 3 + 3 + 3 + 1) against one
+    # while_loop solve with max_iters = 10, from 0.3 rad perturbations (UR5e, 16 targets).
+    chain = _chain("ur1_tool")
+    q_true = _sample_q(chain, 16, seed=8).astype(np.float32)
+    target_pos, target_rot = jax.vmap(functools.partial(K.fk, chain))(q_true)
+    q0 = q_true + np.random.default_rng(9).normal(0, 0.3, q_true.shape).astype(np.float32)
+    config = K.SolveConfig(max_iters=10)
+    q_ref, ok_ref, info_ref = jax.jit(jax.vmap(functools.partial(K.solve_ik, chain, config=config)))(
+        q0, target_pos, target_rot)
+    steps = jax.jit(jax.vmap(functools.partial(K.solve_ik_steps, chain, n_iters=3, config=config)))
+    q, used = q0, np.zeros(16, np.int32)
+    for _ in range(4):
+        q, ok, info = steps(q, target_pos, target_rot, budget=np.full(16, 10, np.int32) - used)
+        used = used + np.asarray(info.iterations)
+    np.testing.assert_allclose(np.asarray(q), np.asarray(q_ref), atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(ok), np.asarray(ok_ref))
+    np.testing.assert_array_equal(used, np.asarray(info_ref.iterations))
+    np.testing.assert_allclose(np.asarray(info.pos_error), np.asarray(info_ref.pos_error), atol=1e-5)
+    assert used.min() < 9  # some converged within the first calls and then stayed frozen
+    with pytest.raises(ValueError, match="n_iters"):
+        K.solve_ik_steps(chain, q0[0], target_pos[0], n_iters=0)
+
+
 def test_solve_ik_multistart_finds_far_solutions():
     chain = _chain("ur1_tool")
     q_true = _sample_q(chain, 32, seed=7).astype(np.float32)

@@ -41,14 +41,18 @@ Auto-reset semantics (the env resets itself; ``InstallationEnv.auto_reset`` is T
   non-finite observation. Such a step returns ``done = 1``, ``reward = 0``,
   ``next_obs`` = the last valid observation, ``metrics["diverged"] = 1``, and a fresh episode;
   drop it from the replay buffer.
-* The fresh episode is *not* a cached first state: every step draws one new candidate initial
-  state from the current curriculum (``candidates_per_step``) and keeps the first valid one as
-  the next episode's start (the "pending" start in ``state.task``). Drawing ahead costs one
-  physics forward pass per step instead of ``reset_candidates`` passes at every reset (under
-  vmap both branches of a reset would run every step). If an episode ends before any valid
-  candidate was found, the previous episode's start is reused and
-  ``metrics["reset_reused"]`` is 1. :meth:`InstallationEnv.set_curriculum` replaces the
-  curriculum and discards the pending start.
+* The fresh episode is *not* a cached first state: the env keeps ``candidates_per_step``
+  initial-state draws from the current curriculum in progress (``state.task.draws``). Every
+  step gives each ``ik_iterations_per_step`` more IK iterations and checks it with one physics
+  forward pass; a draw is decided once its IK converged (then valid if collision-free) or used
+  ``ik_iterations`` (rejected) and is then replaced with a fresh draw. The first valid one
+  becomes the next episode's start (the "pending" start in ``state.task``). Drawing ahead
+  costs a few IK iterations and one forward pass per step instead of a bounded IK loop and
+  ``reset_candidates`` forward passes at every reset (under vmap both branches of a reset
+  would run every step). If an episode ends before any valid draw was found, the previous
+  episode's start is reused and ``metrics["reset_reused"]`` is 1. Rejected draws are counted
+  in ``metrics["reset_rejections"]`` of the episode they start. :meth:`InstallationEnv
+  .set_curriculum` replaces the curriculum and discards the pending start and the draws.
 """
 
 from __future__ import annotations
@@ -144,10 +148,18 @@ class InstallationConfig:
     reset_candidates: int = 8
     """Initial-state draws evaluated at once by :meth:`InstallationEnv.reset`."""
     candidates_per_step: int = 1
-    """Draws per step for the next episode's start (see the module docstring)."""
+    """Draws in progress at once for the next episode's start (see the module docstring)."""
     ik_iterations: int = 30
-    """Iteration bound of the reset IK (:func:`mjxassembly.kinematics.solve_ik`), warm-started
-    at a per-hardware seed configuration."""
+    """Iteration bound of the IK of one initial-state draw (:func:`mjxassembly.kinematics
+    .solve_ik`), warm-started at a per-hardware seed configuration."""
+    ik_iterations_per_step: int = 5
+    """IK iterations a drawn-ahead start gets per control step
+    (:func:`mjxassembly.kinematics.solve_ik_steps`, no loop); a draw that has not converged
+    continues at the next step until it has used ``ik_iterations``. From the seeds, draws of
+    the first and middle curriculum stages converge within 5 iterations (99-100 %, 512 draws
+    per task), those of the last stages of Tables 3-4/3-6 in 33-60 % (within 10: 80-94 %),
+    so a start is found within one or two steps, without the 30-iteration loop of
+    :meth:`~InstallationEnv.reset` in every step."""
     ik_position_tolerance: float = 1e-3
     """Reset IK position tolerance (m)."""
     ik_rotation_tolerance: float = 1e-2
@@ -160,7 +172,8 @@ class InstallationConfig:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if self.engine not in (None,) + physics.ENGINES:
             raise ValueError(f"engine must be None or one of {physics.ENGINES}, got {self.engine!r}")
-        for name in ("substeps", "max_steps", "reset_candidates", "candidates_per_step", "ik_iterations"):
+        for name in ("substeps", "max_steps", "reset_candidates", "candidates_per_step", "ik_iterations",
+                     "ik_iterations_per_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
@@ -220,6 +233,29 @@ class Start:
 
 
 @struct.dataclass
+class Draw:
+    """One initial-state draw from the curriculum whose IK may still be in progress.
+
+    Attributes:
+      hardware: [] int32 index into :data:`HARDWARE`.
+      target_screw: [] int32 target screw index.
+      hw_pos: [3] hardware position (m, world).
+      target_pos: [3, 3] IK targets: UR5e-1 tool, UR5e-2 tip start, UR5e-2 tip goal (m).
+      target_rot: [3, 3, 3] their orientations.
+      q: [3, 6] IK iterates of the three targets (rad), seeds until iterated.
+      iterations: [] int32 IK iterations used so far.
+    """
+
+    hardware: jax.Array
+    target_screw: jax.Array
+    hw_pos: jax.Array
+    target_pos: jax.Array
+    target_rot: jax.Array
+    q: jax.Array
+    iterations: jax.Array
+
+
+@struct.dataclass
 class TaskState:
     """Task state beyond the physics: the running episode and the next episode's start.
 
@@ -229,12 +265,15 @@ class TaskState:
       pending_fresh: [] bool, ``pending`` was drawn after the running episode's start (False:
         it is the running episode's own start, kept as the fallback).
       pending_rejections: [] float32 invalid draws since the last valid one.
+      draws: :class:`Draw` with a leading axis ``[candidates_per_step]``, the draws in
+        progress.
     """
 
     episode: Episode
     pending: Start
     pending_fresh: jax.Array
     pending_rejections: jax.Array
+    draws: Draw
 
 
 @struct.dataclass
@@ -607,8 +646,9 @@ class InstallationEnv(Env):
         x = x / jnp.linalg.norm(x)
         return pos, jnp.stack([x, jnp.cross(z, x), z], axis=1)
 
-    def _candidate(self, key, curriculum):
-        """One draw of the initial state from the curriculum: ``(Start, valid)``."""
+    def _draw(self, key, curriculum):
+        """One draw of the initial conditions from the curriculum, IK not yet run: a
+        :class:`Draw` at the seed configurations."""
         geo = self._geo
         key_hw, key_dist, key_screw = jax.random.split(key, 3)
         weights = jnp.maximum(curriculum[task.curriculum_slice(None, "hardware_weights")], 0.0)
@@ -633,22 +673,31 @@ class InstallationEnv(Env):
             [value["ur2_x"], value["ur2_y"], value["ur2_z"] + value["ur2_screw_z"]])
         goal_pos, _ = self._screw_pose(hw, target, hw_pos, hw_rot)
         ur2_goal = jnp.where(moves, goal_pos, ur2_start)
-
-        # UR5e-1 start, UR5e-2 start and UR5e-2 goal in one vmapped IK
+        # UR5e-1 start, UR5e-2 start and UR5e-2 goal, solved together (one vmapped IK)
         seeds = jnp.stack([jnp.asarray(self._seeds1)[hw], jnp.asarray(self._seeds2)[hw, init],
                            jnp.asarray(self._seeds2)[hw, target]])
-        q, ok, _ = jax.vmap(functools.partial(kinematics.solve_ik, config=self._ik_solve))(
-            self._chains_reset, seeds, jnp.stack([tool_pos, ur2_start, ur2_goal]),
-            jnp.stack([tool_rot, ur2_rot, ur2_rot]))
-        q1, q2 = q[0], q[1]
-        ok1, ok2, ok3 = ok[0], ok[1], ok[2]
+        return Draw(
+            hardware=hw,
+            target_screw=target,
+            hw_pos=hw_pos,
+            target_pos=jnp.stack([tool_pos, ur2_start, ur2_goal]),
+            target_rot=jnp.stack([tool_rot, ur2_rot, ur2_rot]),
+            q=seeds,
+            iterations=jnp.zeros((), jnp.int32),
+        )
 
+    def _finish(self, draw, ik_ok):
+        """Physics state of a draw at its IK iterate and the collision check (thesis Fig. 19):
+        ``(Start, valid)``; ``ik_ok`` [3] bool are the three IK results."""
+        geo = self._geo
+        hw = draw.hardware
+        q1, q2 = draw.q[0], draw.q[1]
         mocap_pos = jnp.asarray(geo.mocap_pos0, jnp.float32)
         mocap_quat = jnp.asarray(geo.mocap_quat0, jnp.float32)
         active = jnp.arange(len(HARDWARE)) == hw
         hw_quat = jnp.asarray(geo.final_quat, jnp.float32)[hw]
         mocap_pos = mocap_pos.at[geo.hw_mocap].set(
-            jnp.where(active[:, None], hw_pos, jnp.asarray(geo.storage_pos, jnp.float32)))
+            jnp.where(active[:, None], draw.hw_pos, jnp.asarray(geo.storage_pos, jnp.float32)))
         mocap_quat = mocap_quat.at[geo.hw_mocap].set(
             jnp.where(active[:, None], hw_quat, jnp.asarray(geo.storage_quat, jnp.float32)))
         qpos = jnp.zeros(self.physics.nq).at[geo.ur1_qpos].set(q1).at[geo.ur2_qpos].set(q2)
@@ -660,20 +709,43 @@ class InstallationEnv(Env):
         robot1 = jnp.stack([gi["ur1"], gi["cup"]])
         others1 = jnp.stack([gi["ur2"], gi["hardware"], gi["world"]])
         contact = jnp.any(c[robot1][:, others1]) | c[gi["ur2"], gi["world"]]
-        valid = ok1 & ok2 & ok3 & ~contact & ~data.diverged
+        valid = jnp.all(ik_ok) & ~contact & ~data.diverged
         episode = Episode(
             hardware=hw,
-            target_screw=target,
+            target_screw=draw.target_screw,
             q_cmd=q_cmd,
-            ur2_start=ur2_start,
-            ur2_goal=ur2_goal,
-            ur2_rot=ur2_rot,
+            ur2_start=draw.target_pos[1],
+            ur2_goal=draw.target_pos[2],
+            ur2_rot=draw.target_rot[1],
             tool_pos=data.site_xpos[geo.tool_site],
             step=jnp.zeros((), jnp.int32),
             ret=jnp.zeros(()),
             rejections=jnp.zeros(()),
         )
         return Start(data=data, episode=episode), valid
+
+    def _candidate(self, key, curriculum):
+        """One draw of the initial state with its whole IK (``ik_iterations``):
+        ``(Start, valid)``."""
+        draw = self._draw(key, curriculum)
+        q, ok, _ = jax.vmap(functools.partial(kinematics.solve_ik, config=self._ik_solve))(
+            self._chains_reset, draw.q, draw.target_pos, draw.target_rot)
+        return self._finish(draw.replace(q=q), ok)
+
+    def _advance(self, draw):
+        """``ik_iterations_per_step`` more IK iterations of a :class:`Draw`; returns the draw,
+        whether it is decided (converged or out of iterations) and the three IK results."""
+        cfg = self.config
+        solve = functools.partial(kinematics.solve_ik_steps, n_iters=cfg.ik_iterations_per_step,
+                                  budget=cfg.ik_iterations - draw.iterations, config=self._ik_solve)
+        q, ok, _ = jax.vmap(solve)(self._chains_reset, draw.q, draw.target_pos, draw.target_rot)
+        iterations = jnp.minimum(draw.iterations + cfg.ik_iterations_per_step, cfg.ik_iterations)
+        decided = jnp.all(ok) | (iterations >= cfg.ik_iterations)
+        return draw.replace(q=q, iterations=iterations), decided, ok
+
+    def _fresh_draws(self, key, curriculum):
+        keys = jax.random.split(key, self.config.candidates_per_step)
+        return jax.vmap(self._draw, (0, None))(keys, curriculum)
 
     def _ctrl(self, q_cmd):
         geo = self._geo
@@ -691,6 +763,26 @@ class InstallationEnv(Env):
         pick = lambda i: jax.tree.map(lambda x: x[i], starts)  # noqa: E731
         rejections = jnp.where(any_valid, first, n).astype(jnp.float32)
         return pick(first), rejections, pick(second), jnp.any(later), any_valid
+
+    def _advance_draws(self, draws, key, curriculum):
+        """One step of the draws in progress (``[candidates_per_step]``): IK iterations, then
+        the physics check of every draw (decided or not: under vmap it runs anyway).
+
+        Returns ``(first valid Start, rejections before it (all rejections this step if none
+        is valid), whether one is valid, the next draws)``: decided draws are replaced with
+        fresh ones from ``curriculum``, the others continue.
+        """
+        draws, decided, ok = jax.vmap(self._advance)(draws)
+        starts, valid = jax.vmap(self._finish)(draws, ok)
+        rejected = decided & ~valid
+        first = jnp.argmax(valid)
+        any_valid = jnp.any(valid)
+        before = jnp.where(any_valid, jnp.arange(valid.shape[0]) < first, True)
+        rejections = jnp.sum(rejected & before).astype(jnp.float32)
+        fresh = self._fresh_draws(key, curriculum)
+        draws = jax.tree.map(
+            lambda a, b: jnp.where(decided.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, draws)
+        return jax.tree.map(lambda x: x[first], starts), rejections, any_valid, draws
 
     # --- observation -----------------------------------------------------------------------
 
@@ -733,7 +825,7 @@ class InstallationEnv(Env):
         """First state of an episode drawn from ``curriculum`` ([144]; None: the default,
         :func:`~mjxassembly.envs.installation_task.default_curriculum`)."""
         curriculum = self._check_curriculum(curriculum)
-        key_cand, key_obs, key_next = jax.random.split(rng, 3)
+        key_cand, key_obs, key_next, key_draw = jax.random.split(rng, 4)
         start, rejections, second, has_second, any_valid = self._candidates(
             key_cand, curriculum, self.config.reset_candidates)
         start = start.replace(episode=start.episode.replace(rejections=rejections))
@@ -761,20 +853,24 @@ class InstallationEnv(Env):
                 pending=second,
                 pending_fresh=has_second,
                 pending_rejections=jnp.zeros(()),
+                draws=self._fresh_draws(key_draw, curriculum),
             ),
         )
 
     def set_curriculum(self, state: State, curriculum: jax.Array) -> State:
         """Replace the curriculum vector of one environment (jit/vmap-safe).
 
-        The running episode continues; the pending start (drawn from the old curriculum) is
-        discarded, so the next episode starts from a draw of the new one (or, if no valid draw
-        came before it ends, from the running episode's start, counted in ``reset_reused``).
+        The running episode continues; the pending start and the draws in progress (from the
+        old curriculum) are discarded, so the next episode starts from a draw of the new one
+        (or, if no valid draw came before it ends, from the running episode's start, counted
+        in ``reset_reused``).
         """
         curriculum = self._check_curriculum(curriculum)
+        draws = self._fresh_draws(jax.random.fold_in(state.info["rng"], 1), curriculum)
         return state.replace(
             info={**state.info, "curriculum": curriculum},
-            task=state.task.replace(pending_fresh=jnp.zeros((), bool), pending_rejections=jnp.zeros(())),
+            task=state.task.replace(pending_fresh=jnp.zeros((), bool), pending_rejections=jnp.zeros(()),
+                                    draws=draws),
         )
 
     @staticmethod
@@ -855,9 +951,9 @@ class InstallationEnv(Env):
         ret = ep.ret + reward
 
         # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
-        cand, cand_rejections, _, _, cand_valid = self._candidates(key_cand, state.info["curriculum"],
-                                                                   cfg.candidates_per_step)
         ts = state.task
+        cand, cand_rejections, cand_valid, draws = self._advance_draws(
+            ts.draws, key_cand, state.info["curriculum"])
         fresh, acc = ts.pending_fresh, ts.pending_rejections
         with_rejections = lambda start, n: start.replace(  # noqa: E731
             episode=start.episode.replace(rejections=jnp.asarray(n, jnp.float32)))
@@ -913,7 +1009,7 @@ class InstallationEnv(Env):
             metrics=metrics,
             info=info,
             task=TaskState(episode=next_episode, pending=pending, pending_fresh=pending_fresh,
-                           pending_rejections=acc_next),
+                           pending_rejections=acc_next, draws=draws),
         )
 
     # --- reward ----------------------------------------------------------------------------
