@@ -168,8 +168,14 @@ def test_r2_hand_computed():
     # r_t at d = 0.1 m, angle 1 rad: 2 - (1 - e^-1) - (1 - e^-1) = 2 e^-1 = 0.7357589
     rt = 2 * e1
     np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 0.0, 40, 100, CFG), rt, rtol=1e-6)
-    # failure with 40 steps left: -100 + 40 rt + rt = -100 + 41 * 0.7357589 = -69.834885
-    np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 1.0, 40, 100, CFG), -100 + 41 * rt, rtol=1e-6)
+    # failure with 40 steps left, the thesis' undiscounted sum (failure_discount 1):
+    # -100 + 40 rt + rt = -100 + 41 * 0.7357589 = -69.834885
+    undiscounted = RewardConfig(failure_discount=1.0)
+    np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 1.0, 40, 100, undiscounted), -100 + 41 * rt,
+                               rtol=1e-6)
+    # discounted (default 0.99): the 40 steps are worth 0.99 (1 - 0.99^40) / 0.01 = 32.7718 steps
+    # (0.99^40 = 0.6689718): -100 + 32.7718 rt + rt = -100 + 33.7718 * 0.7357589 = -75.1521
+    np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 1.0, 40, 100, CFG), -75.1521, rtol=1e-5)
     # success at d = 0, aligned, 0.25 m from the screw: 2*100*(1 - 0.5) + r_t(0, 0) = 100 + 2 = 102
     np.testing.assert_allclose(task.reward_r2(0.0, 0.0, 0.25, 1.0, 0.0, 60, 100, CFG), 102.0, rtol=1e-6)
 

@@ -451,12 +451,24 @@ class RewardConfig:
     """R1's failure penalty (Eq. 3-10: ``-Failure x 10``)."""
     success_bonus: float = 10.0
     """R1's success bonus (Eq. 3-10: ``Success x (10 + ...)``)."""
+    failure_discount: float = 0.99
+    """Discount of the remaining steps' rewards that R2/R3 pay at once on a failure
+    (Eq. 3-12's ``r_t x ep_remain`` becomes ``r_t x sum_{k=1..ep_remain} gamma^k``); set it
+    to the learner's discount (the thesis': 0.99), or 1 for the thesis' undiscounted sum.
+    The thesis means a failure to be worth ``ep_max`` less than living on at ``r_t`` (Sec.
+    3.5.1); a learner maximising the *discounted* return sees the undiscounted lump instead as
+    a gift: failing at step 5 with r_t = 1.65 pays -100 + 1.65 x 95 = +57 at once, more than
+    the critic values living on early in training (measured: SAC on Task 1 stage 1 learned
+    to crash within 7 steps, entropy -19, after 3,000 steps). Discounted, the lump is
+    -100 + 1.65 x 60.9 = +0.5 and the failure costs exactly ``ep_max`` of discounted value."""
 
     def __post_init__(self):
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"RewardConfig.{field.name} must be a positive number, got {value!r}")
+        if self.failure_discount > 1:
+            raise ValueError(f"RewardConfig.failure_discount must be in (0, 1], got {self.failure_discount!r}")
 
 
 def normalize(x: jax.Array, x_max: float) -> jax.Array:
@@ -506,12 +518,18 @@ def reward_r2(min_distance, axis_angle, screw_distance, success, failure, steps_
     ``R2 = Failure (-ep_max + r_t ep_remain) + Success (2 ep_max (1 - normalize(D_cs))) + r_t``
     with ``ep_max = max_steps`` (100) and ``ep_remain = steps_remaining`` (steps left after this
     one): a failure costs ``ep_max`` but is paid the current r_t for every step it will not
-    take, so failing near a connector is still worth more than failing far away. Range:
-    ``[-ep_max, (2 + r_t) ep_max]``, i.e. [-100, 202] at ``ep_max = 100``.
+    take, so failing near a connector is still worth more than failing far away. The steps not
+    taken are discounted by ``cfg.failure_discount`` gamma (``ep_remain`` becomes
+    ``sum_{k=1..ep_remain} gamma^k = gamma (1 - gamma^ep_remain) / (1 - gamma)``; gamma = 1 is
+    the printed formula), see :class:`RewardConfig`. Range: ``[-ep_max, (2 + r_t) ep_max]``,
+    i.e. [-100, 202] at ``ep_max = 100``.
     """
     rt = step_reward_rt(min_distance, axis_angle, cfg)
+    g = cfg.failure_discount
+    n = jnp.asarray(steps_remaining, jnp.float32)
+    remaining = n if g == 1.0 else g * (1.0 - g ** n) / (1.0 - g)
     return (
-        failure * (-max_steps + rt * steps_remaining)
+        failure * (-max_steps + rt * remaining)
         + success * (2.0 * max_steps * (1.0 - normalize(screw_distance, cfg.screw_distance_range)))
         + rt
     )
