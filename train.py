@@ -27,17 +27,23 @@ from mjxassembly import report
 from mjxassembly.sac import SACConfig, train
 
 # Per-env defaults for flags left unset. Installation: the thesis's SAC settings (Sec. 3.5.2)
-# with many envs on a GPU; pendulum: RL Zoo's tuned Pendulum-v1 settings.
+# with many envs on a GPU; its 100-step limit is terminal (the thesis' done at ep_max; R2/R3
+# count the steps left, Eq. 3-12), and the temperature starts at 0.1: at alpha = 1 the soft
+# objective's per-step entropy term (-alpha log pi, about -6 alpha at the target entropy -6)
+# outweighs r_t <= 2, so ending an episode early by a crash pays. Pendulum: RL Zoo's tuned
+# Pendulum-v1 settings.
 _DEFAULTS = {
     "installation": dict(
         steps=1_000_000, hidden=(400, 300), lr=3e-4, tau=0.02, batch_size=256,
         buffer_size=1_000_000, learning_starts=10_000, episode_length=100,
         num_envs={"gpu": 256, "cpu": 8}, grad_updates={"gpu": 64, "cpu": 8},
+        init_alpha=0.1, bootstrap_truncation=False,
     ),
     "pendulum": dict(
         steps=20_000, hidden=(256, 256), lr=1e-3, tau=0.005, batch_size=256,
         buffer_size=1_000_000, learning_starts=100, episode_length=200,
         num_envs={"gpu": 1, "cpu": 1}, grad_updates={"gpu": 1, "cpu": 1},
+        init_alpha=1.0, bootstrap_truncation=True,
     ),
 }
 
@@ -60,6 +66,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--hidden", type=int, nargs="+", help="hidden layer sizes (thesis: 400 300)")
     p.add_argument("--lr", type=float, help="initial learning rate")
     p.add_argument("--batch-size", type=int)
+    p.add_argument("--tau", type=float, help="Polyak rate of the target critics (thesis 0.02)")
+    p.add_argument("--init-alpha", type=float,
+                   help="initial SAC temperature (installation 0.1, pendulum 1)")
+    p.add_argument("--bootstrap-truncation", choices=("on", "off"),
+                   help="bootstrap through time-limit ends (installation: off, the 100-step "
+                        "limit is terminal as in the thesis; pendulum: on)")
+    p.add_argument("--shuffle-connectors", choices=("on", "off"), default="on",
+                   help="shuffle the 29 connector rows of every observation (thesis Sec. 3.4.5)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -91,7 +105,12 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         hidden_sizes=tuple(pick(args.hidden, d["hidden"])),
         learning_rate=pick(args.lr, d["lr"]),
         alpha_learning_rate=pick(args.lr, d["lr"]),
-        tau=d["tau"],
+        tau=pick(args.tau, d["tau"]),
+        init_alpha=pick(args.init_alpha, d["init_alpha"]),
+        bootstrap_truncation=(
+            d["bootstrap_truncation"] if args.bootstrap_truncation is None
+            else args.bootstrap_truncation == "on"
+        ),
         buffer_size=pick(args.buffer_size, d["buffer_size"]),
         obs_dtype=args.obs_dtype,
         learning_starts=pick(args.learning_starts, min(d["learning_starts"], steps // 2)),
@@ -114,7 +133,10 @@ def _build_env(args, sac: SACConfig):
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward=args.reward))
+    env = InstallationEnv(InstallationConfig(
+        engine=args.engine, reward=args.reward,
+        shuffle_connectors=getattr(args, "shuffle_connectors", "on") == "on",
+    ))
     if env.observation_size != 234 or env.action_size != 6:
         raise RuntimeError(
             f"InstallationEnv has observation {env.observation_size} / action {env.action_size}, "
