@@ -190,18 +190,20 @@ def initial(m: mujoco.MjModel, batch: int, seed: int = 0):
 # --- rows -------------------------------------------------------------------------------
 
 
-def bench_single_thread(m: mujoco.MjModel, steps: int) -> dict:
+def bench_single_thread(m: mujoco.MjModel, steps: int, clock=time.perf_counter) -> dict:
     qpos, ctrl = initial(m, 1)
     d = mujoco.MjData(m)
     d.qpos[:], d.ctrl[:] = qpos[0], ctrl[0]
     mujoco.mj_forward(m, d)
     mujoco.mj_step(m, d, min(steps, 100))  # warm caches
-    t = time.perf_counter()
+    t = clock()
     mujoco.mj_step(m, d, steps)
-    return {"rate": steps / (time.perf_counter() - t), "batch": 1, "threads": 1}
+    return {"rate": steps / (clock() - t), "batch": 1, "threads": 1}
 
 
-def bench_mujoco_batch(m: mujoco.MjModel, batch: int, steps: int, nthread: int) -> dict:
+def bench_mujoco_batch(
+    m: mujoco.MjModel, batch: int, steps: int, nthread: int, clock=time.perf_counter
+) -> dict:
     from mujoco import batch as mjbatch
 
     qpos, ctrl = initial(m, batch)
@@ -210,13 +212,14 @@ def bench_mujoco_batch(m: mujoco.MjModel, batch: int, steps: int, nthread: int) 
     b.ctrl[...] = ctrl
     b.forward()
     b.step(nstep=2)
-    t = time.perf_counter()
+    t = clock()
     b.step(nstep=steps)
-    return {"rate": batch * steps / (time.perf_counter() - t), "batch": batch, "threads": nthread}
+    return {"rate": batch * steps / (clock() - t), "batch": batch, "threads": nthread}
 
 
 def bench_interface(
-    model: physics.Model, batch: int, calls: int, substeps: int, device=None
+    model: physics.Model, batch: int, calls: int, substeps: int, device=None,
+    clock=time.perf_counter,
 ) -> dict:
     """jit(scan over ``calls`` of vmap(model.step)) from a broadcast single-env reset.
 
@@ -224,7 +227,7 @@ def bench_interface(
     """
     if device is not None:
         with jax.default_device(device):
-            return bench_interface(model, batch, calls, substeps)
+            return bench_interface(model, batch, calls, substeps, clock=clock)
     qpos, ctrl = initial(model.mj_model, batch)
     one = jax.jit(model.reset)(jnp.asarray(qpos[0]), ctrl=jnp.asarray(ctrl[0]))
     state = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), one)
@@ -239,9 +242,9 @@ def bench_interface(
     compiled = jax.jit(rollout, donate_argnums=0).lower(state, ctrl).compile()
     compile_s = time.perf_counter() - t
     state = jax.block_until_ready(compiled(state, ctrl))  # warm-up
-    t = time.perf_counter()
+    t = clock()
     state = jax.block_until_ready(compiled(state, ctrl))
-    elapsed = time.perf_counter() - t
+    elapsed = clock() - t
     return {
         "rate": batch * calls * substeps / elapsed,
         "batch": batch,
@@ -253,6 +256,7 @@ def bench_interface(
 def run(args, emit: Callable[[dict], None]) -> None:
     """Time every requested row; ``emit`` receives each as soon as it is measured."""
     ncores = args.nthread or len(os.sched_getaffinity(0))
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
     # on a CPU-only host JAX's default device is the CPU: one row, not two identical ones
     c_devices = list(dict.fromkeys(
         "cpu" if d == "default" and jax.default_backend() == "cpu" else d
@@ -268,7 +272,7 @@ def run(args, emit: Callable[[dict], None]) -> None:
             base = {"scene": scene_name, "variant": variant, "substeps": args.substeps}
             r1 = None
             if "mujoco-1thread" in args.engines or "c" in args.engines:
-                r1 = bench_single_thread(m, max(args.steps * args.substeps, 2000))["rate"]
+                r1 = bench_single_thread(m, max(args.steps * args.substeps, 2000), clock)["rate"]
                 if "mujoco-1thread" in args.engines:
                     emit({**base, "engine": "mujoco-1thread", "batch": 1, "threads": 1,
                           "rate": r1})
@@ -278,13 +282,15 @@ def run(args, emit: Callable[[dict], None]) -> None:
                 for batch in args.c_batches or [args.c_batch_per_core * ncores]:
                     for where in c_devices if engine != "mujoco.batch" else ["cpu"]:
                         if engine == "mujoco.batch":
-                            res = bench_mujoco_batch(m, batch, args.steps * args.substeps, ncores)
+                            res = bench_mujoco_batch(m, batch, args.steps * args.substeps, ncores,
+                                                     clock)
                         else:
                             groups = scene.contact_groups if engine == "c" else None
                             model = physics.make_model(m, engine="c", contact_groups=groups,
                                                        nthread=ncores)
                             device = jax.devices("cpu")[0] if where == "cpu" else None
-                            res = bench_interface(model, batch, args.steps, args.substeps, device)
+                            res = bench_interface(model, batch, args.steps, args.substeps, device,
+                                                  clock)
                         res["threads"] = ncores
                         res["device"] = where
                         if r1:
@@ -293,7 +299,7 @@ def run(args, emit: Callable[[dict], None]) -> None:
             if "mjx" in args.engines:
                 model = physics.make_model(m, engine="mjx", contact_groups=scene.contact_groups)
                 for batch in args.batches:
-                    res = bench_interface(model, batch, args.steps, args.substeps)
+                    res = bench_interface(model, batch, args.steps, args.substeps, clock=clock)
                     emit({**base, "engine": "mjx", **res})
 
 
@@ -330,6 +336,10 @@ def main(argv=None) -> None:
     p.add_argument("--variants", nargs="+", default=["base"],
                    help="model variants, knobs joined with '+' (see above)")
     p.add_argument("--nthread", type=int, default=None, help="C threads (default: all cores)")
+    p.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                   help="cpu: rates from process CPU time (all threads) instead of wall time; "
+                        "with --nthread 1 a load-robust measure of the engine's overhead on a "
+                        "shared machine (mjx rows: XLA's threads count too)")
     p.add_argument("--out", type=Path, default=None, help="write the rows as JSON here")
     args = p.parse_args(argv)
     for v in args.variants:  # fail before any timing

@@ -670,7 +670,7 @@ class _CEngine:
         names = tuple(sorted(state.params))
         device_sites, nsite = self.device_sites, model.nsite
         if device_sites is None:
-            device = jax.config.jax_default_device  # None, a Device or a platform name
+            device = getattr(jax.config, "jax_default_device", None)  # a Device, a name, None
             platform = getattr(device, "platform", device) or jax.default_backend()
             device_sites = str(platform).lower() != "cpu"
         layout = self._layout(device_sites)
