@@ -579,7 +579,7 @@ class _CEngine:
       20 bodies, so this moves 240 floats per env instead of 1,368 through the host-device
       copies and skips the serial float64 -> float32 conversion of ``site_xmat`` on the host.
       On the CPU backend that gather costs XLA more than the conversion and copy it saves
-      (2-core VM, batch 256: 1.34 vs 1.18 ms overhead per call), so there ``site_xpos`` and
+      (2-core VM, batch 256: 1.06 vs 1.00 ms overhead per call), so there ``site_xpos`` and
       ``site_xmat`` come from MuJoCo as two more outputs.
 
     Contacts: with contact groups, the substeps run through ``Batch.rollout`` recording
@@ -612,7 +612,7 @@ class _CEngine:
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self._m = m
         self._base = {name: np.array(getattr(m, name)) for name in PARAM_FIELDS}
-        self._replay = mujoco.MjData(m)  # the contact recomputation's data (under the lock)
+        self._collide = mujoco.MjData(m)  # the contact recomputation's data (under the lock)
         self._spec = int(mujoco.mjtState.mjSTATE_INTEGRATION)
         self._row0 = np.empty(mujoco.mj_stateSize(m, self._spec))
         # defaults of the components the state does not carry
@@ -793,7 +793,7 @@ class _CEngine:
           qrec: ``[n, substeps, nq]`` ``qpos`` after each substep (None for a forward call).
           contacts: ``[n, G, G]`` bool, all False, written in place.
         """
-        m, d, member = self._m, self._replay, self._member
+        m, d, member = self._m, self._collide, self._member
         q0, a, nmocap = self._slices_in["qpos"], self._in_a, m.nmocap
         envs, pairs, env = [], [], -1
         for e, k in hits:
