@@ -1,35 +1,48 @@
 """Installation env throughput against raw physics (issue 3 benchmark).
 
-For each engine and batch size this times, after a compile-and-warm-up run:
+For each engine and batch size this times, after a warm-up run of the compiled programs:
 
 * ``env``: ``lax.scan`` of ``jax.vmap(InstallationEnv.step)`` with uniform random actions -- the
   whole control step: velocity IK of both arms, ``substeps`` physics steps, observation,
-  reward, done logic and the draw-ahead auto-reset (one IK + one physics forward per step);
+  reward, done logic and the draw-ahead auto-reset (``ik_iterations_per_step`` IK iterations
+  of the draw in progress and one physics forward pass per step);
 * ``physics``: ``lax.scan`` of ``jax.vmap(physics.Model.step)`` with the same ``substeps`` and
   a constant control, from the env's own reset states.
 
-and reports control steps/s of both, physics steps/s (x substeps) and ``env / physics`` (the
-issue's target: >= 70 %).
+and reports control steps/s of both, physics steps/s (x substeps), ``env / physics`` (the
+issue's target: >= 70 %) and the compile time (``jit(...).lower(...).compile()``) of the
+three programs of a row: ``jit(vmap(reset))``, the env scan and the physics scan. All rows'
+programs are lowered first and compiled by ``--compile-threads`` threads at once (XLA compiles
+outside the GIL, so on a many-core host the rows' compiles overlap; per-program compile times
+then include the contention); then the rows run one after another.
 
     python benchmarks/env_throughput.py --engines c --batches 16 64 --steps 50
-    python benchmarks/env_throughput.py --engines mjx c --batches 1024 16384 --out env.json
+    python benchmarks/env_throughput.py --engines mjx --batches 1024 16384 --compile-threads 6 --out env.json
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
+import os
 import platform
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
+# CPU-backend flags as in tests/conftest.py: XLA:CPU's fusion emitters make MJX compile and run
+# time grow steeply with the kinematic-chain depth, and the multi-threaded Eigen Cholesky was
+# seen to deadlock vmapped MJX on 2 cores. Set before JAX starts; the GPU backend ignores them.
+for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS)
+import jax.numpy as jnp  # noqa: E402
 
 
 def _time(fn, *args, repeats):
-    out = fn(*args)  # compile + warm-up
-    jax.block_until_ready(out)
+    jax.block_until_ready(fn(*args))  # warm-up
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -38,17 +51,12 @@ def _time(fn, *args, repeats):
     return best
 
 
-def bench(engine: str, batch: int, steps: int, substeps: int, repeats: int, seed: int = 0) -> dict:
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+def lower_row(env, batch: int, steps: int, substeps: int) -> dict:
+    """The three programs of one row, lowered (not compiled) for ``batch`` envs."""
+    keys = jax.ShapeDtypeStruct((batch, 2), jnp.uint32)
+    reset = jax.jit(jax.vmap(env.reset))
+    state = jax.eval_shape(reset, keys)
 
-    env = InstallationEnv(InstallationConfig(engine=engine, substeps=substeps))
-    keys = jax.random.split(jax.random.PRNGKey(seed), batch)
-    t0 = time.perf_counter()
-    state = jax.jit(jax.vmap(env.reset))(keys)
-    jax.block_until_ready(state.obs)
-    reset_s = time.perf_counter() - t0
-
-    @jax.jit
     def env_run(state, key):
         def body(s, k):
             a = jax.random.uniform(k, (batch, 6), minval=-1.0, maxval=1.0)
@@ -59,15 +67,34 @@ def bench(engine: str, batch: int, steps: int, substeps: int, repeats: int, seed
 
     model = env.physics
 
-    @jax.jit
     def physics_run(data):
         def body(d, _):
             return jax.vmap(lambda x: model.step(x, x.ctrl, substeps))(d), None
         d, _ = jax.lax.scan(body, data, None, length=steps)
         return d.qpos
 
-    t_env = _time(env_run, state, jax.random.PRNGKey(seed + 1), repeats=repeats)
-    t_phys = _time(physics_run, state.data, repeats=repeats)
+    return {
+        "reset": reset.lower(keys),
+        "env": jax.jit(env_run).lower(state, jax.ShapeDtypeStruct((2,), jnp.uint32)),
+        "physics": jax.jit(physics_run).lower(state.data),
+    }
+
+
+def _compile(lowered):
+    t0 = time.perf_counter()
+    compiled = lowered.compile()
+    return compiled, time.perf_counter() - t0
+
+
+def run_row(compiled: dict, engine: str, batch: int, steps: int, substeps: int, repeats: int,
+            seed: int = 0) -> dict:
+    keys = jax.random.split(jax.random.PRNGKey(seed), batch)
+    t0 = time.perf_counter()
+    state = compiled["reset"](keys)
+    jax.block_until_ready(state.obs)
+    reset_s = time.perf_counter() - t0
+    t_env = _time(compiled["env"], state, jax.random.PRNGKey(seed + 1), repeats=repeats)
+    t_phys = _time(compiled["physics"], state.data, repeats=repeats)
     env_sps = batch * steps / t_env
     phys_sps = batch * steps / t_phys
     return {
@@ -90,19 +117,49 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=50, help="control steps per timed scan")
     parser.add_argument("--substeps", type=int, default=16, help="physics steps per control step")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs (best is kept)")
+    parser.add_argument("--compile-threads", type=int, default=1,
+                        help="programs compiled at once (3 per row)")
     parser.add_argument("--out", help="write the rows as JSON here")
     args = parser.parse_args(argv)
+    if args.compile_threads < 1:
+        parser.error("--compile-threads must be >= 1")
+
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+
+    t_start = time.perf_counter()
+    rows_spec = [(e, b) for e in args.engines for b in args.batches]
+    envs = {e: InstallationEnv(InstallationConfig(engine=e, substeps=args.substeps)) for e in args.engines}
+    lowered = {}
+    lower_s = {}
+    for e, b in rows_spec:
+        t0 = time.perf_counter()
+        lowered[e, b] = lower_row(envs[e], b, args.steps, args.substeps)
+        lower_s[e, b] = time.perf_counter() - t0
+    jobs = [(row, name) for row in rows_spec for name in ("env", "physics", "reset")]
+    with concurrent.futures.ThreadPoolExecutor(args.compile_threads) as pool:
+        results = list(pool.map(lambda job: _compile(lowered[job[0]][job[1]]), jobs))
+    compiled = {row: {} for row in rows_spec}
+    compile_s = {row: {} for row in rows_spec}
+    for (row, name), (fn, seconds) in zip(jobs, results):
+        compiled[row][name] = fn
+        compile_s[row][name] = seconds
+    print(f"lowered and compiled {len(jobs)} programs in {time.perf_counter() - t_start:.1f} s "
+          f"({args.compile_threads} compile threads)", flush=True)
 
     rows = []
-    header = f"{'engine':6} {'batch':>7} {'env ctrl/s':>12} {'phys ctrl/s':>12} {'phys steps/s':>13} {'env/phys':>9}"
-    print(header)
-    for engine in args.engines:
-        for batch in args.batches:
-            row = bench(engine, batch, args.steps, args.substeps, args.repeats)
-            rows.append(row)
-            print(f"{engine:6} {batch:7d} {row['env_control_steps_per_s']:12.0f} "
-                  f"{row['physics_control_steps_per_s']:12.0f} {row['physics_steps_per_s']:13.0f} "
-                  f"{100 * row['env_over_physics']:8.1f}%", flush=True)
+    print(f"{'engine':6} {'batch':>7} {'env ctrl/s':>12} {'phys ctrl/s':>12} {'phys steps/s':>13} "
+          f"{'env/phys':>9} {'lower s':>8} {'compile s: env':>15} {'phys':>6} {'reset':>6}")
+    for e, b in rows_spec:
+        row = run_row(compiled[e, b], e, b, args.steps, args.substeps, args.repeats)
+        row["lower_s"] = lower_s[e, b]
+        row["compile_s"] = compile_s[e, b]
+        rows.append(row)
+        c = row["compile_s"]
+        print(f"{e:6} {b:7d} {row['env_control_steps_per_s']:12.0f} "
+              f"{row['physics_control_steps_per_s']:12.0f} {row['physics_steps_per_s']:13.0f} "
+              f"{100 * row['env_over_physics']:8.1f}% {row['lower_s']:8.1f} {c['env']:15.1f} "
+              f"{c['physics']:6.1f} {c['reset']:6.1f}", flush=True)
+    print(f"total {time.perf_counter() - t_start:.1f} s")
     if args.out:
         meta = {
             "command": " ".join(sys.argv),
@@ -111,6 +168,7 @@ def main(argv=None) -> int:
             "backend": jax.default_backend(),
             "jax": jax.__version__,
             "host": platform.node(),
+            "compile_threads": args.compile_threads,
         }
         with open(args.out, "w") as f:
             json.dump({"meta": meta, "rows": rows}, f, indent=2)

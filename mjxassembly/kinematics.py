@@ -13,8 +13,8 @@ motion; "one of the manipulator end-effectors gives no IK solution" ends an epis
 * :func:`velocity_ik` -- damped least squares with explicit failure criteria
   (:class:`IKFailure`).
 * :func:`solve_ik`, :func:`solve_ik_multistart` -- iterative position (and orientation) IK
-  with a bounded loop, from one or several starts; :func:`solve_ik_steps` -- a few of its
-  iterations without a loop, to spread a solve over calls.
+  with a bounded loop, from one or several starts; :func:`solve_ik_steps` -- a fixed number
+  of its iterations, to spread a solve over calls.
 * :func:`ptp`, :func:`lin`, :func:`min_duration` -- the two motion generators.
 
 Every function works on one robot configuration (no batch axes) and is jit- and vmap-safe:
@@ -731,14 +731,13 @@ def solve_ik(chain, q0, target_pos, target_rot=None, config=SolveConfig()):
 
 def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None,
                    config=SolveConfig()):
-    """At most ``n_iters`` iterations of :func:`solve_ik` from ``q``, without a loop.
+    """At most ``n_iters`` iterations of :func:`solve_ik` from ``q``, a fixed-length loop.
 
-    The same damped-least-squares iteration as :func:`solve_ik`, unrolled ``n_iters`` times
-    (static) and frozen once within tolerance, so a solve can be spread over several calls:
-    continue from the returned ``q`` (``config.max_iters`` is not used; the caller bounds the
-    total). A fixed, small iteration count has no data-dependent loop, which under ``vmap`` on
-    a GPU runs as many iterations as its slowest element and synchronises with the host at
-    every one.
+    The same damped-least-squares iteration as :func:`solve_ik`, ``n_iters`` times (static)
+    and frozen once within tolerance, so a solve can be spread over several calls: continue
+    from the returned ``q`` (``config.max_iters`` is not used; the caller bounds the total).
+    Unlike the early-exit loop of :func:`solve_ik`, whose trip count under ``vmap`` is that of
+    its slowest element, this costs ``n_iters`` iterations whatever the batch.
 
     Args:
       chain, target_pos, target_rot, config: as :func:`solve_ik`.
@@ -757,16 +756,20 @@ def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None
     target_pos, target_rot = _check_target(target_pos, target_rot, q.dtype)
     lower, upper = _limits(chain, config.joint_limits, q.dtype)
     limit = jnp.int32(n_iters) if budget is None else jnp.minimum(jnp.asarray(budget, jnp.int32), n_iters)
-    q = jnp.clip(q, lower, upper)
-    state = (q, *_pose_residual(chain, q, target_pos, target_rot))
-    taken = jnp.int32(0)
-    for i in range(n_iters):
+
+    def body(i, carry):
+        taken, state = carry
         q, err_pos, rot_err, err, jac = state
         active = (i < limit) & ~_converged(err_pos, rot_err, config)
         new = _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config)
         state = jax.tree.map(lambda a, b: jnp.where(active, a, b), new, state)
-        taken = taken + active.astype(jnp.int32)
-    q, err_pos, rot_err, _, _ = state
+        return taken + active.astype(jnp.int32), state
+
+    q = jnp.clip(q, lower, upper)
+    state = (q, *_pose_residual(chain, q, target_pos, target_rot))
+    # a loop with a static trip count: the iteration is compiled once, and no element waits
+    # for another's convergence
+    taken, (q, err_pos, rot_err, _, _) = jax.lax.fori_loop(0, n_iters, body, (jnp.int32(0), state))
     converged = _converged(err_pos, rot_err, config)
     code = _flag(_out_of_reach(chain, target_pos, 0.0), IKFailure.OUT_OF_REACH) | _flag(
         ~converged, IKFailure.NOT_CONVERGED

@@ -154,7 +154,7 @@ class InstallationConfig:
     .solve_ik`), warm-started at a per-hardware seed configuration."""
     ik_iterations_per_step: int = 5
     """IK iterations a drawn-ahead start gets per control step
-    (:func:`mjxassembly.kinematics.solve_ik_steps`, no loop); a draw that has not converged
+    (:func:`mjxassembly.kinematics.solve_ik_steps`, a fixed-length loop); a draw that has not converged
     continues at the next step until it has used ``ik_iterations``. From the seeds, draws of
     the first and middle curriculum stages converge within 5 iterations (99-100 %, 512 draws
     per task), those of the last stages of Tables 3-4/3-6 in 33-60 % (within 10: 80-94 %),

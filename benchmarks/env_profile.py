@@ -1,0 +1,125 @@
+"""Where the installation env's control step spends its time and its compile time (issue 3).
+
+Each part of ``InstallationEnv.step`` is jitted on its own under ``jax.vmap`` at one batch size
+and reported with its lower and compile time (``jax.jit(f).lower(...).compile()``), the size
+of its StableHLO module (lines, a proxy for the XLA graph) and its run time (best of
+``--repeats`` calls after a warm-up):
+
+* ``step``: the whole control step; ``reset``: ``env.reset`` (``reset_candidates`` draws with
+  the full IK loop each);
+* ``physics_step``: ``model.step`` with ``substeps`` (the raw physics of a step);
+* ``physics_forward``: ``model.reset`` (one forward pass: the collision check of a draw);
+* ``draw_ahead``: the draw-ahead of one step (IK iterations of the draws in progress, their
+  forward pass, fresh draws), ``draw_ik``: its IK iterations alone, ``fresh_draw``: the
+  sampling of fresh draws from the curriculum (no IK);
+* ``candidate_full_ik``: one draw with the whole ``ik_iterations`` loop and its forward pass
+  (what a reset does per candidate);
+* ``observe``: one observation (Table 3-3); ``velocity_ik``: the velocity IK of both arms.
+
+The parts use the env's private methods, so this script follows the env's structure.
+
+    python benchmarks/env_profile.py --engine mjx --batch 4
+    python benchmarks/env_profile.py --engine mjx --batch 1024 --only step physics_step draw_ahead
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import sys
+import time
+
+# CPU-backend flags as in tests/conftest.py (see benchmarks/env_throughput.py).
+for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+
+import jax  # noqa: E402  (after XLA_FLAGS)
+import jax.numpy as jnp  # noqa: E402
+
+PARTS = ("step", "reset", "physics_step", "physics_forward", "draw_ahead", "draw_ik",
+         "fresh_draw", "candidate_full_ik", "observe", "velocity_ik")
+
+
+def measure(fn, args, repeats):
+    """``(lower s, compile s, StableHLO lines, best run s, output)`` of ``jit(fn)(*args)``."""
+    t0 = time.perf_counter()
+    lowered = jax.jit(fn).lower(*args)
+    t1 = time.perf_counter()
+    lines = lowered.as_text().count("\n")
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    out = compiled(*args)
+    jax.block_until_ready(out)
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        best = min(best, time.perf_counter() - t)
+    return t1 - t0, t2 - t1, lines, best, out
+
+
+def parts(env, state, keys):
+    """``{name: (function, args)}`` of every part, batched over ``state``'s leading axis."""
+    from mjxassembly import kinematics
+
+    cfg, model = env.config, env.physics
+    curricula = state.info["curriculum"]
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (keys.shape[0], 6), minval=-1.0, maxval=1.0)
+
+    def velocity_ik(s):
+        twists = jnp.full((2, 6), 0.05)
+        return jax.vmap(functools.partial(kinematics.velocity_ik, config=env._ik_step))(
+            env._chains_step, s.task.episode.q_cmd.reshape(2, 6), twists)[0]
+
+    return {
+        "step": (jax.vmap(env.step), (state, actions)),
+        "reset": (jax.vmap(env.reset), (keys, curricula)),
+        "physics_step": (jax.vmap(lambda d: model.step(d, d.ctrl, cfg.substeps)), (state.data,)),
+        "physics_forward": (jax.vmap(lambda d: model.reset(
+            d.qpos, ctrl=d.ctrl, mocap_pos=d.mocap_pos, mocap_quat=d.mocap_quat)), (state.data,)),
+        "draw_ahead": (jax.vmap(env._advance_draws), (state.task.draws, keys, curricula)),
+        "draw_ik": (jax.vmap(jax.vmap(env._advance)), (state.task.draws,)),
+        "fresh_draw": (jax.vmap(env._fresh_draws), (keys, curricula)),
+        "candidate_full_ik": (jax.vmap(env._candidate), (keys, curricula)),
+        "observe": (jax.vmap(env.observe), (state.data, state.task.episode, keys)),
+        "velocity_ik": (jax.vmap(velocity_ik), (state,)),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--engine", default="mjx", choices=["c", "mjx"])
+    parser.add_argument("--batch", type=int, default=4)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--only", nargs="+", choices=PARTS, help="parts to measure (default: all)")
+    parser.add_argument("--out", help="write the rows as JSON here")
+    args = parser.parse_args(argv)
+
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+
+    env = InstallationEnv(InstallationConfig(engine=args.engine))
+    keys = jax.random.split(jax.random.PRNGKey(0), args.batch)
+    state = jax.jit(jax.vmap(env.reset))(keys)
+    rows = []
+    print(f"{'part':18} {'lower s':>8} {'compile s':>10} {'HLO lines':>10} {'run ms':>9}")
+    for name, (fn, fn_args) in parts(env, state, keys).items():
+        if args.only and name not in args.only:
+            continue
+        lower_s, compile_s, lines, run_s, _ = measure(fn, fn_args, args.repeats)
+        rows.append({"part": name, "lower_s": lower_s, "compile_s": compile_s,
+                     "stablehlo_lines": lines, "run_ms": 1e3 * run_s})
+        print(f"{name:18} {lower_s:8.2f} {compile_s:10.2f} {lines:10d} {1e3 * run_s:9.2f}", flush=True)
+    if args.out:
+        meta = {"command": " ".join(sys.argv), "date": time.strftime("%Y-%m-%d"),
+                "device": str(jax.devices()[0]), "jax": jax.__version__, "engine": args.engine,
+                "batch": args.batch}
+        with open(args.out, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
