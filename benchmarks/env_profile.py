@@ -8,9 +8,10 @@ of its StableHLO module (lines, a proxy for the XLA graph) and its run time (bes
 * ``step``: the whole control step; ``reset``: ``env.reset`` (``reset_candidates`` draws with
   the full IK loop each);
 * ``physics_step``: ``model.step`` with ``substeps`` (the raw physics of a step);
-* ``physics_forward``: ``model.reset`` (one forward pass: the collision check of a draw);
-* ``draw_ahead``: the draw-ahead of one step (IK iterations of the draws in progress, their
-  forward pass, fresh draws), ``draw_ik``: its IK iterations alone, ``fresh_draw``: the
+* ``physics_with_draws``: the step's physics loop, ``substeps`` substeps of the running env
+  plus one per draw in progress (its collision check);
+* ``physics_forward``: ``model.reset`` (one forward pass, as a reset checks a draw);
+* ``draw_ik``: the IK iterations of the draws in progress of one step, ``fresh_draw``: the
   sampling of fresh draws from the curriculum (no IK);
 * ``candidate_full_ik``: one draw with the whole ``ik_iterations`` loop and its forward pass
   (what a reset does per candidate);
@@ -19,7 +20,7 @@ of its StableHLO module (lines, a proxy for the XLA graph) and its run time (bes
 The parts use the env's private methods, so this script follows the env's structure.
 
     python benchmarks/env_profile.py --engine mjx --batch 4
-    python benchmarks/env_profile.py --engine mjx --batch 1024 --only step physics_step draw_ahead
+    python benchmarks/env_profile.py --engine mjx --batch 1024 --only step physics_step draw_ik
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitte
 import jax  # noqa: E402  (after XLA_FLAGS)
 import jax.numpy as jnp  # noqa: E402
 
-PARTS = ("step", "reset", "physics_step", "physics_forward", "draw_ahead", "draw_ik",
+PARTS = ("step", "reset", "physics_step", "physics_with_draws", "physics_forward", "draw_ik",
          "fresh_draw", "candidate_full_ik", "observe", "velocity_ik")
 
 
@@ -80,7 +81,8 @@ def parts(env, state, keys):
         "physics_step": (jax.vmap(lambda d: model.step(d, d.ctrl, cfg.substeps)), (state.data,)),
         "physics_forward": (jax.vmap(lambda d: model.reset(
             d.qpos, ctrl=d.ctrl, mocap_pos=d.mocap_pos, mocap_quat=d.mocap_quat)), (state.data,)),
-        "draw_ahead": (jax.vmap(env._advance_draws), (state.task.draws, keys, curricula)),
+        "physics_with_draws": (jax.vmap(lambda d, draws: env._physics_with_draws(
+            d, d.ctrl, env._unforwarded(draws, d))), (state.data, state.task.draws)),
         "draw_ik": (jax.vmap(jax.vmap(env._advance)), (state.task.draws,)),
         "fresh_draw": (jax.vmap(env._fresh_draws), (keys, curricula)),
         "candidate_full_ik": (jax.vmap(env._candidate), (keys, curricula)),

@@ -317,6 +317,33 @@ def test_auto_reset_draws_fresh_starts(env, fns, rollout):
     assert len(starts) >= 3, starts
 
 
+def test_fused_draw_check_equals_separate_forward(env, fns):
+    # The module env checks its drawn-ahead starts with a separate forward pass (C engine
+    # default); fused, the check is the first of 16 + 1 single substeps. Same transition, same
+    # draws and the same checked start (float32 round trips between the C engine's substeps:
+    # agreement to 1e-4, not bitwise).
+    fused = InstallationEnv(InstallationConfig(engine="c", fuse_draw_check=True), mj_model=env.mj_model)
+    assert fused._fuse_draw_check and not env._fuse_draw_check
+    reset, step = fns
+    state = reset(_keys(4), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    # an empty pending slot, so this step's checked draw becomes the pending start
+    state = state.replace(task=state.task.replace(pending_fresh=jnp.zeros(B, bool)))
+    action = jax.random.uniform(jax.random.PRNGKey(3), (B, 6), minval=-1.0, maxval=1.0)
+    a, b = step(state, action), jax.jit(jax.vmap(fused.step))(state, action)
+    assert np.all(np.asarray(b.task.pending_fresh))  # first-stage draws: valid at once
+    for x, y in ((a.obs, b.obs), (a.reward, b.reward), (a.data.qpos, b.data.qpos),
+                 (a.task.pending.data.site_xpos, b.task.pending.data.site_xpos),
+                 (a.task.draws.q, b.task.draws.q)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(a.done), np.asarray(b.done))
+    np.testing.assert_array_equal(np.asarray(a.data.contacts), np.asarray(b.data.contacts))
+    np.testing.assert_array_equal(np.asarray(a.task.pending.data.contacts), np.asarray(b.task.pending.data.contacts))
+    np.testing.assert_array_equal(np.asarray(a.task.pending_fresh), np.asarray(b.task.pending_fresh))
+    # the pending start is the draw's configuration itself (not one substep later), at rest
+    np.testing.assert_array_equal(np.asarray(b.task.pending.data.qvel), 0.0)
+    np.testing.assert_array_equal(np.asarray(b.task.pending.data.time), 0.0)
+
+
 # ---------------------------------------------------------------------------------------------
 # MJX engine and Gymnasium
 

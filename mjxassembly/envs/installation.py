@@ -44,7 +44,8 @@ Auto-reset semantics (the env resets itself; ``InstallationEnv.auto_reset`` is T
 * The fresh episode is *not* a cached first state: the env keeps ``candidates_per_step``
   initial-state draws from the current curriculum in progress (``state.task.draws``). Every
   step gives each ``ik_iterations_per_step`` more IK iterations and checks it with one physics
-  forward pass; a draw is decided once its IK converged (then valid if collision-free) or used
+  forward pass (on MJX one extra substep of the step's physics loop,
+  ``InstallationConfig.fuse_draw_check``); a draw is decided once its IK converged (then valid if collision-free) or used
   ``ik_iterations`` (rejected) and is then replaced with a fresh draw. The first valid one
   becomes the next episode's start (the "pending" start in ``state.task``). Drawing ahead
   costs a few IK iterations and one forward pass per step instead of a bounded IK loop and
@@ -160,6 +161,15 @@ class InstallationConfig:
     per task), those of the last stages of Tables 3-4/3-6 in 33-60 % (within 10: 80-94 %),
     so a start is found within one or two steps, without the 30-iteration loop of
     :meth:`~InstallationEnv.reset` in every step."""
+    fuse_draw_check: bool | None = None
+    """Check the drawn-ahead starts inside the step's physics loop (``True``: ``substeps + n``
+    single substeps, the first ``n`` from the draws' configurations; one physics graph to
+    compile) instead of with a separate forward pass (``False``: ``physics.step`` with
+    ``substeps`` plus ``physics.reset`` per draw). Same results; the cost differs by engine:
+    fused, the MJX step compiles about a third fewer ops (a forward pass is a step's size),
+    while the C engine pays one host callback per substep instead of two per step (at batch
+    4, 8.8 ms instead of 1.2 ms of physics a step). None: fused for ``"mjx"``, separate for
+    ``"c"``."""
     ik_position_tolerance: float = 1e-3
     """Reset IK position tolerance (m)."""
     ik_rotation_tolerance: float = 1e-2
@@ -182,6 +192,8 @@ class InstallationConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
+        if self.fuse_draw_check not in (None, True, False):
+            raise ValueError(f"fuse_draw_check must be None or a bool, got {self.fuse_draw_check!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -532,6 +544,12 @@ class InstallationEnv(Env):
         self._ik_solve = kinematics.SolveConfig(
             max_iters=cfg.ik_iterations, pos_tol=cfg.ik_position_tolerance, rot_tol=cfg.ik_rotation_tolerance
         )
+        self._fuse_draw_check = (self.physics.engine == "mjx" if cfg.fuse_draw_check is None
+                                 else bool(cfg.fuse_draw_check))
+        if self._fuse_draw_check and self.physics.nhistory:
+            raise ValueError("fuse_draw_check needs a scene without actuator delays (nhistory = "
+                             f"{self.physics.nhistory}): its drawn-ahead starts are built without "
+                             "a physics reset")
         g = self.physics.group_id
         self._g = {name: g(name) for name in self.physics.group_names}
         # One vmapped IK over stacked chains instead of one IK per arm: a third of the compile
@@ -686,9 +704,8 @@ class InstallationEnv(Env):
             iterations=jnp.zeros((), jnp.int32),
         )
 
-    def _finish(self, draw, ik_ok):
-        """Physics state of a draw at its IK iterate and the collision check (thesis Fig. 19):
-        ``(Start, valid)``; ``ik_ok`` [3] bool are the three IK results."""
+    def _start_inputs(self, draw):
+        """``(qpos, ctrl, mocap_pos, mocap_quat)`` of a draw at its IK iterate."""
         geo = self._geo
         hw = draw.hardware
         q1, q2 = draw.q[0], draw.q[1]
@@ -701,9 +718,14 @@ class InstallationEnv(Env):
         mocap_quat = mocap_quat.at[geo.hw_mocap].set(
             jnp.where(active[:, None], hw_quat, jnp.asarray(geo.storage_quat, jnp.float32)))
         qpos = jnp.zeros(self.physics.nq).at[geo.ur1_qpos].set(q1).at[geo.ur2_qpos].set(q2)
-        q_cmd = jnp.concatenate([q1, q2])
-        data = self.physics.reset(qpos, ctrl=self._ctrl(q_cmd), mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+        return qpos, self._ctrl(jnp.concatenate([q1, q2])), mocap_pos, mocap_quat
 
+    def _finish(self, draw, ik_ok, data):
+        """The collision check of a draw (thesis Fig. 19) and its episode: ``(Start, valid)``.
+
+        ``ik_ok`` [3] bool are the three IK results, ``data`` the physics state at the draw's
+        configuration with observables of that configuration (a forward pass)."""
+        geo = self._geo
         c = data.contacts
         gi = self._g
         robot1 = jnp.stack([gi["ur1"], gi["cup"]])
@@ -711,9 +733,9 @@ class InstallationEnv(Env):
         contact = jnp.any(c[robot1][:, others1]) | c[gi["ur2"], gi["world"]]
         valid = jnp.all(ik_ok) & ~contact & ~data.diverged
         episode = Episode(
-            hardware=hw,
+            hardware=draw.hardware,
             target_screw=draw.target_screw,
-            q_cmd=q_cmd,
+            q_cmd=draw.q[:2].reshape(-1),
             ur2_start=draw.target_pos[1],
             ur2_goal=draw.target_pos[2],
             ur2_rot=draw.target_rot[1],
@@ -730,7 +752,13 @@ class InstallationEnv(Env):
         draw = self._draw(key, curriculum)
         q, ok, _ = jax.vmap(functools.partial(kinematics.solve_ik, config=self._ik_solve))(
             self._chains_reset, draw.q, draw.target_pos, draw.target_rot)
-        return self._finish(draw.replace(q=q), ok)
+        draw = draw.replace(q=q)
+        return self._finish(draw, ok, self._forward(draw))
+
+    def _forward(self, draw):
+        """``physics.reset`` at a draw's configuration (one forward pass)."""
+        qpos, ctrl, mocap_pos, mocap_quat = self._start_inputs(draw)
+        return self.physics.reset(qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
 
     def _advance(self, draw):
         """``ik_iterations_per_step`` more IK iterations of a :class:`Draw`; returns the draw,
@@ -764,16 +792,56 @@ class InstallationEnv(Env):
         rejections = jnp.where(any_valid, first, n).astype(jnp.float32)
         return pick(first), rejections, pick(second), jnp.any(later), any_valid
 
-    def _advance_draws(self, draws, key, curriculum):
-        """One step of the draws in progress (``[candidates_per_step]``): IK iterations, then
-        the physics check of every draw (decided or not: under vmap it runs anyway).
+    def _unforwarded(self, draws, data):
+        """Physics states ``[n]`` of the draws' configurations as :meth:`physics.Model.reset`
+        builds them before its forward pass (zero velocity, time, activations and warm start),
+        with the running env's ``data`` as the template (its per-env ``params``; the scene has
+        no actuator delay history, checked in ``__init__``)."""
+        qpos, ctrl, mocap_pos, mocap_quat = jax.vmap(self._start_inputs)(draws)
+        z = jnp.zeros_like
+        one = data.replace(qvel=z(data.qvel), time=z(data.time), act=z(data.act),
+                           qacc_warmstart=z(data.qacc_warmstart))
+        stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (qpos.shape[0],) + x.shape), one)
+        return stacked.replace(qpos=qpos, ctrl=ctrl, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
 
-        Returns ``(first valid Start, rejections before it (all rejections this step if none
-        is valid), whether one is valid, the next draws)``: decided draws are replaced with
-        fresh ones from ``curriculum``, the others continue.
+    def _physics_with_draws(self, data, ctrl, draws_data):
+        """``substeps`` physics steps of the running env and the forward pass of the draws in
+        one loop of ``substeps + n`` single substeps (one physics graph to compile, not a
+        step and a forward).
+
+        Substep ``i < n`` steps draw ``i`` once from its configuration: the observables that
+        step returns (site poses, contacts, sensors) come from the forward pass at its start
+        (:mod:`mjxassembly.physics`), i.e. those of ``physics.reset`` at the configuration;
+        its integrated ``qpos``/``qvel`` are dropped. The other substeps step the running env;
+        their contacts are OR-ed as one ``physics.step(data, ctrl, substeps)`` does.
+
+        Returns the running env's state after ``substeps`` and the draws' states ``[n]`` at
+        their configurations with those observables.
         """
-        draws, decided, ok = jax.vmap(self._advance)(draws)
-        starts, valid = jax.vmap(self._finish)(draws, ok)
+        n = jax.tree.leaves(draws_data)[0].shape[0]
+
+        def body(i, carry):
+            run, seen, contacts = carry
+            is_draw = i < n
+            k = jnp.minimum(i, n - 1)
+            x = _select(is_draw, jax.tree.map(lambda a: a[k], draws_data), run)
+            y = self.physics.step(x, jnp.where(is_draw, draws_data.ctrl[k], ctrl), 1)
+            seen = jax.tree.map(lambda a, b: jnp.where(is_draw, a.at[k].set(b), a), seen, y)
+            return _select(is_draw, run, y), seen, contacts | (y.contacts & ~is_draw)
+
+        run, seen, contacts = jax.lax.fori_loop(
+            0, self.config.substeps + n, body, (data, draws_data, jnp.zeros_like(data.contacts)))
+        checked = draws_data.replace(site_xpos=seen.site_xpos, site_xmat=seen.site_xmat,
+                                     sensordata=seen.sensordata, contacts=seen.contacts,
+                                     diverged=seen.diverged)
+        return run.replace(contacts=contacts), checked
+
+    def _settle_draws(self, draws, decided, ok, draws_data, key, curriculum):
+        """Draws after their check: ``(first valid Start, rejections before it (all rejections
+        this step if none is valid), whether one is valid, the next draws)``. Decided draws
+        (converged or out of IK iterations) are replaced with fresh ones from ``curriculum``,
+        the others continue."""
+        starts, valid = jax.vmap(self._finish)(draws, ok, draws_data)
         rejected = decided & ~valid
         first = jnp.argmax(valid)
         any_valid = jnp.any(valid)
@@ -927,7 +995,16 @@ class InstallationEnv(Env):
         ok1, ok2 = ok[0], ok[1]
         q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
         q1_new = q_cmd[:6]
-        data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
+        # The draws in progress get their IK iterations, then their check rides along in the
+        # physics loop (the next episode's start, see the module docstring).
+        ts = state.task
+        draws, decided, draw_ok = jax.vmap(self._advance)(ts.draws)
+        if self._fuse_draw_check:
+            data, draws_data = self._physics_with_draws(
+                state.data, self._ctrl(q_cmd), self._unforwarded(draws, state.data))
+        else:
+            data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
+            draws_data = jax.vmap(self._forward)(draws)
 
         # Outcome of the transition.
         obs_next = self.observe(data, ep, key_obs)
@@ -951,9 +1028,8 @@ class InstallationEnv(Env):
         ret = ep.ret + reward
 
         # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
-        ts = state.task
-        cand, cand_rejections, cand_valid, draws = self._advance_draws(
-            ts.draws, key_cand, state.info["curriculum"])
+        cand, cand_rejections, cand_valid, draws = self._settle_draws(
+            draws, decided, draw_ok, draws_data, key_cand, state.info["curriculum"])
         fresh, acc = ts.pending_fresh, ts.pending_rejections
         with_rejections = lambda start, n: start.replace(  # noqa: E731
             episode=start.episode.replace(rejections=jnp.asarray(n, jnp.float32)))
