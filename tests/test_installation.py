@@ -92,9 +92,49 @@ def test_sizes_and_reset_ranges(env, fns):
     np.testing.assert_allclose(np.asarray(state.obs)[:, :3], expected, atol=1e-5)
 
 
+def test_observation_decodes_to_the_physics_state(env, fns):
+    # decode_observation(observe(.)) gives back the site poses of the physics state: row 0 the
+    # tool, rows 1-9 (not shuffled) p_site - p_tool and R_tool^T R_site, the 29 connector rows
+    # the same for the active hardware's connectors in some order (matched by distance).
+    reset, _ = fns
+    state = reset(_keys(1), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    pos, rot = env.decode_observation(np.asarray(state.obs))
+    geo = env._geo
+    xpos = np.asarray(state.data.site_xpos, np.float64)
+    xmat = np.asarray(state.data.site_xmat, np.float64)
+    hw = np.asarray(state.task.episode.hardware)
+    screw = np.asarray(state.task.episode.target_screw)
+    for b in range(B):
+        p_tool, r_tool = xpos[b, geo.tool_site], xmat[b, geo.tool_site]
+        np.testing.assert_allclose(pos[b, 0], p_tool, atol=1e-5)
+        np.testing.assert_allclose(rot[b, 0], r_tool, atol=1e-4)
+        ids = list(geo.ur2_obs_sites) + [int(np.asarray(geo.screw_sites)[hw[b], screw[b]])]
+        np.testing.assert_allclose(pos[b, 1:10], xpos[b, ids] - p_tool, atol=1e-4)
+        np.testing.assert_allclose(rot[b, 1:10], np.einsum("ji,njk->nik", r_tool, xmat[b, ids]), atol=1e-4)
+        conn = np.asarray(geo.connector_sites)[hw[b]]
+        want = xpos[b, conn] - p_tool
+        order_got = np.argsort(np.linalg.norm(pos[b, 10:], axis=1))
+        order_want = np.argsort(np.linalg.norm(want, axis=1))
+        np.testing.assert_allclose(pos[b, 10:][order_got], want[order_want], atol=1e-4)
+        np.testing.assert_allclose(
+            rot[b, 10:][order_got],
+            np.einsum("ji,njk->nik", r_tool, xmat[b, conn])[order_want], atol=1e-4)
+    # "task" encoding: the default start (cup 3 cm from the ramp, facing it) reads near 0 in
+    # the nearest connector's angle columns instead of on +-1 (a half turn from its outward frame)
+    rows = np.asarray(state.obs).reshape(B, 39, 6)
+    nearest = 10 + np.argmin(np.linalg.norm(pos[:, 10:], axis=2), axis=1)
+    ramp = hw == 0
+    assert ramp.any()  # the default curriculum is the ramp's (Task 1)
+    assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
+
+
 def test_bad_inputs_raise(env):
     with pytest.raises(ValueError, match="curriculum must have shape"):
         env.reset(jax.random.PRNGKey(0), jnp.zeros(10))
+    with pytest.raises(ValueError, match="observation must be one of"):
+        InstallationConfig(observation="raw")
+    with pytest.raises(ValueError, match="relative_scale"):
+        InstallationConfig(relative_scale=0.0)
     with pytest.raises(ValueError, match="reward must be one of"):
         InstallationConfig(reward="r4")
     with pytest.raises(ValueError, match="substeps"):
@@ -118,20 +158,18 @@ def test_success_by_touching_slowly(env, fns):
     np.testing.assert_array_equal(np.asarray(nxt.metrics["failure_cause"]), FailureCause.NONE)
     assert np.all(np.asarray(nxt.info["truncation"]) == 0)
     # R3 on success, recomputed from the terminal observation info["next_obs"] (the returned
-    # state is already the next episode): relative positions are rel * reach_range (Eq. 3-5
-    # with midpoint 0), relative rotations come back from the scaled Euler angles.
+    # state is already the next episode), decoded by env.decode_observation (tested above).
     # D_cs = |c_m - s| = |rel_c_m - rel_s|, R2 = 2 * 100 * (1 - D_cs / 0.5) + r_t with
     # r_t = 2 - (1 - e^(-d/0.1)) - (1 - e^(-angle/1)), R3 = R2 + (1 - 0) (zero speed) - 0 (a
     # zero twist gives dq = 0 exactly).
     from mjxassembly import spatial
 
-    rows = np.asarray(nxt.info["next_obs"]).reshape(B, 39, 6)
+    pos, rot = env.decode_observation(np.asarray(nxt.info["next_obs"]))
     for b in range(B):
-        rel = rows[b, :, :3] * env._geo.reach_range
+        rel = pos[b]
         dist = np.linalg.norm(rel[10:], axis=1)
         m = int(np.argmin(dist))
-        euler = rows[b, 10 + m, 3:] * np.array([math.pi, math.pi / 2, math.pi])
-        r_rel = np.asarray(spatial.euler_xyz_to_mat(jnp.asarray(euler)))
+        r_rel = rot[b, 10 + m]
         angle = np.arccos(np.clip(-r_rel[2, 2], -1, 1))
         d_cs = np.linalg.norm(rel[10 + m] - rel[9])
         rt = 2 - (1 - np.exp(-dist[m] / 0.1)) - (1 - np.exp(-angle / 1.0))

@@ -101,6 +101,13 @@ UR2_OBS_SITES = ("ur2_tip",) + tuple(f"ur2_j{i}" for i in range(1, 7)) + ("ur2_p
 REWARDS = ("r1", "r2", "r3")
 
 
+OBSERVATIONS = ("task", "thesis")
+"""Observation encodings of :class:`InstallationConfig` ``observation``."""
+
+_HALF_TURN_X = np.diag([1.0, -1.0, -1.0])
+"""Rx(pi): turns a frame whose +z points out of a surface into the frame of a tool facing it
+(+z into the surface), and the world frame into that of a tool pointing straight down."""
+
 @dataclasses.dataclass(frozen=True)
 class InstallationConfig:
     """Settings of :class:`InstallationEnv`. Units: m, rad, s."""
@@ -146,6 +153,20 @@ class InstallationConfig:
     bit rests on the hole instead of inside the hardware."""
     shuffle_connectors: bool = True
     """Shuffle the 29 connector rows of every observation (Sec. 3.4.5)."""
+    observation: str = "task"
+    """Encoding of the 39 x 6 observation rows (see :meth:`InstallationEnv.observe`).
+    ``"thesis"``: Eq. (3-5) as printed, relative positions divided by the full reach range and
+    raw Euler angles of ``R_tool^T R_site``. ``"task"`` (default): relative positions as
+    ``tanh(rel / relative_scale)`` and orientations against reference frames, so the state
+    around the goal reads near 0 and no feature jumps between -1 and +1 there. Measured on
+    Task 1 stage 1 with ``"thesis"``: the 3 cm the tool must travel changed the features by
+    about 0.01 (reach range 3.3 x 2.4 x 1.4 m), and seven Euler columns sat on +-pi (a cup
+    facing a connector is a half turn from the connector's outward frame) and flipped sign
+    under tiny rotations."""
+    relative_scale: float = 0.25
+    """Scale ``s`` [m] of ``tanh(rel / s)`` in the ``"task"`` observation: slope 1/s at 0 (a
+    3 cm offset reads 0.12), 0.96 at 0.5 m, so far points (UR5e-2's joints) stay inside
+    (-1, 1) without a hard clip."""
     reset_candidates: int = 8
     """Initial-state draws evaluated at once by :meth:`InstallationEnv.reset`."""
     candidates_per_step: int = 1
@@ -155,7 +176,7 @@ class InstallationConfig:
     .solve_ik`), warm-started at a per-hardware seed configuration."""
     ik_iterations_per_step: int = 5
     """IK iterations a drawn-ahead start gets per control step
-    (:func:`mjxassembly.kinematics.solve_ik_steps`, a fixed-length loop); a draw that has not converged
+    (:func:`mjxassembly.kinematics.solve_ik_steps`); a draw that has not converged
     continues at the next step until it has used ``ik_iterations``. From the seeds, draws of
     the first and middle curriculum stages converge within 5 iterations (99-100 %, 512 draws
     per task), those of the last stages of Tables 3-4/3-6 in 33-60 % (within 10: 80-94 %),
@@ -194,6 +215,11 @@ class InstallationConfig:
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
         if self.fuse_draw_check not in (None, True, False):
             raise ValueError(f"fuse_draw_check must be None or a bool, got {self.fuse_draw_check!r}")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if not (isinstance(self.relative_scale, (int, float)) and math.isfinite(self.relative_scale)
+                and self.relative_scale > 0):
+            raise ValueError(f"relative_scale must be a positive number (m), got {self.relative_scale!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -865,7 +891,13 @@ class InstallationEnv(Env):
         shoulder +- its reach, z from the table plane up): absolute ones with the box midpoint
         and half range, relative ones with midpoint 0 and half range = the full range
         (:func:`~mjxassembly.envs.installation_task.normalize_relative`); angles are extrinsic
-        x-y-z Euler angles scaled to [-1, 1]. Everything is clipped to [-1, 1].
+        x-y-z Euler angles scaled to [-1, 1]. Everything is clipped to [-1, 1]. That is the
+        ``"thesis"`` encoding; the default ``"task"`` one differs in three places (see
+        ``InstallationConfig.observation`` for why): relative positions are ``tanh(rel / s)``
+        with ``s = relative_scale``; row 0's orientation is that of the tool against one
+        pointing straight down (``Rx(pi)^T R_tool``); the connector rows' orientation is that of
+        the connector's suction frame ``R_c Rx(pi)`` (its +z into the surface), so a cup aligned
+        with a connector reads (0, 0, yaw). :meth:`decode_observation` inverts both encodings.
         """
         geo = self._geo
         hw = episode.hardware
@@ -881,11 +913,48 @@ class InstallationEnv(Env):
         r_tool = data.site_xmat[geo.tool_site]
         mid = jnp.asarray(geo.reach_mid, jnp.float32)
         rng = jnp.asarray(geo.reach_range, jnp.float32)
-        row0 = jnp.concatenate([task.normalize_position(p_tool, mid, rng), task.euler_features(r_tool)])
-        rel_pos = task.normalize_relative(data.site_xpos[ids] - p_tool, rng)
-        rel_rot = jax.vmap(task.euler_features)(jnp.einsum("ji,njk->nik", r_tool, data.site_xmat[ids]))
+        rel = data.site_xpos[ids] - p_tool
+        r_sites = data.site_xmat[ids]
+        if self.config.observation == "thesis":
+            rel_pos = task.normalize_relative(rel, rng)
+            r_row0 = r_tool
+        else:
+            rel_pos = jnp.tanh(rel / self.config.relative_scale)
+            turn = jnp.asarray(_HALF_TURN_X, r_tool.dtype)
+            n = connectors.shape[0]
+            r_sites = r_sites.at[-n:].set(r_sites[-n:] @ turn)  # suction frames of the connectors
+            r_row0 = turn @ r_tool  # against a tool pointing straight down
+        row0 = jnp.concatenate([task.normalize_position(p_tool, mid, rng), task.euler_features(r_row0)])
+        rel_rot = jax.vmap(task.euler_features)(jnp.einsum("ji,njk->nik", r_tool, r_sites))
         rows = jnp.concatenate([row0[None], jnp.concatenate([rel_pos, rel_rot], axis=1)], axis=0)
         return rows.reshape(-1)
+
+    def decode_observation(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        """Inverse of :meth:`observe` for analysis and tests (numpy, host side).
+
+        Args:
+            obs: [..., 234] observations.
+        Returns:
+            ``(pos, rot)``: [..., 39, 3] positions [m] (row 0 the tool in the world, rows 1-38
+            relative to it in world axes) and [..., 39, 3, 3] rotations (row 0 ``R_tool``, rows
+            1-38 ``R_tool^T R_site`` of the sites themselves). Positions clipped by the encoding
+            (``"thesis"``) or beyond float32's tanh resolution (``"task"``, about 2 m) do not
+            come back.
+        """
+        geo = self._geo
+        rows = np.asarray(obs, np.float64).reshape(np.shape(obs)[:-1] + (39, 6))
+        scale = np.array([math.pi, math.pi / 2, math.pi])
+        rot = np.asarray(jax.vmap(spatial.euler_xyz_to_mat)(
+            jnp.asarray((rows[..., 3:] * scale).reshape(-1, 3))), np.float64).reshape(rows.shape[:-1] + (3, 3))
+        pos = np.empty(rows.shape[:-1] + (3,))
+        pos[..., 0, :] = np.asarray(geo.reach_mid) + rows[..., 0, :3] * np.asarray(geo.reach_range) / 2
+        if self.config.observation == "thesis":
+            pos[..., 1:, :] = rows[..., 1:, :3] * np.asarray(geo.reach_range)
+        else:
+            pos[..., 1:, :] = np.arctanh(np.clip(rows[..., 1:, :3], -1 + 1e-7, 1 - 1e-7)) * self.config.relative_scale
+            rot[..., 0, :, :] = _HALF_TURN_X @ rot[..., 0, :, :]
+            rot[..., 10:, :, :] = rot[..., 10:, :, :] @ _HALF_TURN_X
+        return pos, rot
 
     # --- reset -----------------------------------------------------------------------------
 
