@@ -74,6 +74,10 @@ def _parser() -> argparse.ArgumentParser:
                         "limit is terminal as in the thesis; pendulum: on)")
     p.add_argument("--shuffle-connectors", choices=("on", "off"), default="on",
                    help="shuffle the 29 connector rows of every observation (thesis Sec. 3.4.5)")
+    p.add_argument("--observation", choices=("task", "thesis"), default="task",
+                   help="observation encoding: 'thesis' = Eq. 3-5 as printed; 'task' (default) "
+                        "= tanh-scaled relative positions, orientations against the suction "
+                        "frames (see InstallationConfig.observation)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -136,6 +140,7 @@ def _build_env(args, sac: SACConfig):
     env = InstallationEnv(InstallationConfig(
         engine=args.engine, reward=args.reward,
         shuffle_connectors=getattr(args, "shuffle_connectors", "on") == "on",
+        observation=getattr(args, "observation", "task"),
     ))
     if env.observation_size != 234 or env.action_size != 6:
         raise RuntimeError(
