@@ -13,8 +13,8 @@ motion; "one of the manipulator end-effectors gives no IK solution" ends an epis
 * :func:`velocity_ik` -- damped least squares with explicit failure criteria
   (:class:`IKFailure`).
 * :func:`solve_ik`, :func:`solve_ik_multistart` -- iterative position (and orientation) IK
-  with a bounded loop, from one or several starts; :func:`solve_ik_steps` -- a fixed number
-  of its iterations, to spread a solve over calls.
+  with a bounded loop, from one or several starts; :func:`solve_ik_steps` -- a few of its
+  iterations, to spread a solve over calls.
 * :func:`ptp`, :func:`lin`, :func:`min_duration` -- the two motion generators.
 
 Every function works on one robot configuration (no batch axes) and is jit- and vmap-safe:
@@ -663,13 +663,15 @@ def _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, con
     return (q, *_pose_residual(chain, q, target_pos, target_rot))
 
 
-def _solve(chain, q0, target_pos, target_rot, config):
-    """Bounded DLS iterations; returns ``(q, pos_error, rot_error, iterations, converged)``."""
+def _solve(chain, q0, target_pos, target_rot, config, max_iters=None):
+    """Bounded DLS iterations (at most ``max_iters``, a traced int allowed; None:
+    ``config.max_iters``); returns ``(q, pos_error, rot_error, iterations, converged)``."""
     lower, upper = _limits(chain, config.joint_limits, q0.dtype)
+    max_iters = config.max_iters if max_iters is None else max_iters
 
     def cond(state):
         i, _, err_pos, rot_err, _, _ = state
-        return (i < config.max_iters) & ~_converged(err_pos, rot_err, config)
+        return (i < max_iters) & ~_converged(err_pos, rot_err, config)
 
     def body(state):
         i, q, _, _, err, jac = state
@@ -731,20 +733,20 @@ def solve_ik(chain, q0, target_pos, target_rot=None, config=SolveConfig()):
 
 def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None,
                    config=SolveConfig()):
-    """At most ``n_iters`` iterations of :func:`solve_ik` from ``q``, a fixed-length loop.
+    """At most ``n_iters`` iterations of :func:`solve_ik` from ``q``, to spread a solve over calls.
 
-    The same damped-least-squares iteration as :func:`solve_ik`, ``n_iters`` times (static)
-    and frozen once within tolerance, so a solve can be spread over several calls: continue
-    from the returned ``q`` (``config.max_iters`` is not used; the caller bounds the total).
-    Unlike the early-exit loop of :func:`solve_ik`, whose trip count under ``vmap`` is that of
-    its slowest element, this costs ``n_iters`` iterations whatever the batch.
+    The loop of :func:`solve_ik` with the bound ``min(n_iters, budget)`` instead of
+    ``config.max_iters``: continue from the returned ``q`` (the caller bounds the total with
+    ``budget``). Under ``vmap`` an early-exit loop runs as many iterations as its slowest
+    element, so a small ``n_iters`` bounds the cost of a call whatever the batch (on a GPU each
+    iteration also waits for the host).
 
     Args:
       chain, target_pos, target_rot, config: as :func:`solve_ik`.
       q: [n] current iterate (rad).
-      n_iters: static int >= 1, iterations of this call.
-      budget: optional [] int, iterations allowed in this call (``min(budget, n_iters)`` are
-        taken), e.g. what is left of a total bound; None: ``n_iters``.
+      n_iters: static int >= 1, the most iterations of this call.
+      budget: optional [] int, iterations allowed in this call, e.g. what is left of a total
+        bound; None: ``n_iters``.
 
     Returns:
       ``q`` [n], ``ok`` [] bool and ``info`` :class:`SolveInfo` as :func:`solve_ik` (for the
@@ -754,27 +756,14 @@ def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None
         raise ValueError(f"n_iters must be a Python int >= 1, got {n_iters!r}")
     q = _check_q(chain, q)
     target_pos, target_rot = _check_target(target_pos, target_rot, q.dtype)
-    lower, upper = _limits(chain, config.joint_limits, q.dtype)
     limit = jnp.int32(n_iters) if budget is None else jnp.minimum(jnp.asarray(budget, jnp.int32), n_iters)
-
-    def body(i, carry):
-        taken, state = carry
-        q, err_pos, rot_err, err, jac = state
-        active = (i < limit) & ~_converged(err_pos, rot_err, config)
-        new = _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config)
-        state = jax.tree.map(lambda a, b: jnp.where(active, a, b), new, state)
-        return taken + active.astype(jnp.int32), state
-
-    q = jnp.clip(q, lower, upper)
-    state = (q, *_pose_residual(chain, q, target_pos, target_rot))
-    # a loop with a static trip count: the iteration is compiled once, and no element waits
-    # for another's convergence
-    taken, (q, err_pos, rot_err, _, _) = jax.lax.fori_loop(0, n_iters, body, (jnp.int32(0), state))
-    converged = _converged(err_pos, rot_err, config)
+    q, pos_error, rot_error, iterations, converged = _solve(
+        chain, q, target_pos, target_rot, config, max_iters=limit
+    )
     code = _flag(_out_of_reach(chain, target_pos, 0.0), IKFailure.OUT_OF_REACH) | _flag(
         ~converged, IKFailure.NOT_CONVERGED
     )
-    info = SolveInfo(code=code, pos_error=jnp.linalg.norm(err_pos), rot_error=rot_err, iterations=taken)
+    info = SolveInfo(code=code, pos_error=pos_error, rot_error=rot_error, iterations=iterations)
     return q, code == 0, info
 
 

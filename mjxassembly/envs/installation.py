@@ -792,8 +792,8 @@ class InstallationEnv(Env):
         cfg = self.config
         solve = functools.partial(kinematics.solve_ik_steps, n_iters=cfg.ik_iterations_per_step,
                                   budget=cfg.ik_iterations - draw.iterations, config=self._ik_solve)
-        q, ok, _ = jax.vmap(solve)(self._chains_reset, draw.q, draw.target_pos, draw.target_rot)
-        iterations = jnp.minimum(draw.iterations + cfg.ik_iterations_per_step, cfg.ik_iterations)
+        q, ok, info = jax.vmap(solve)(self._chains_reset, draw.q, draw.target_pos, draw.target_rot)
+        iterations = draw.iterations + jnp.max(info.iterations)
         decided = jnp.all(ok) | (iterations >= cfg.ik_iterations)
         return draw.replace(q=q, iterations=iterations), decided, ok
 
