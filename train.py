@@ -93,7 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
     p.add_argument("--devices", type=int,
                    help="devices to split envs, replay buffer and minibatches over (default: "
-                        "all JAX sees; --num-envs, --batch-size, --buffer-size must divide)")
+                        "the most of those JAX sees that split --num-envs, --batch-size and "
+                        "--buffer-size evenly)")
     return p
 
 
@@ -161,6 +162,21 @@ def _build_env(args, sac: SACConfig):
     return env, hook, desc
 
 
+def _default_devices(sac: SACConfig) -> int:
+    """All devices JAX sees, or the most that split the batches evenly (Pendulum's single env
+    runs on one device of a multi-GPU host instead of stopping with a divisibility error)."""
+    sizes = (sac.num_envs, sac.batch_size, sac.buffer_size, sac.num_eval_envs)
+    n = len(jax.devices())
+    while n > 1 and any(size % n for size in sizes):
+        n -= 1
+    if n < len(jax.devices()):
+        logging.getLogger(__name__).info(
+            "using %d of %d devices: num_envs %d, batch_size %d, buffer_size %d and "
+            "num_eval_envs %d must split evenly (pass --devices to choose)",
+            n, len(jax.devices()), *sizes)
+    return n
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
@@ -184,6 +200,8 @@ def main(argv=None) -> int:
         name = "pendulum" if args.env == "pendulum" else args.task
         run_dir = Path(args.run_dir or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
         sac = _sac_config(args, args.env, device)
+    if devices is None:
+        devices = _default_devices(sac)
     env, hook, env_desc = _build_env(args, sac)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {
@@ -191,7 +209,7 @@ def main(argv=None) -> int:
         "sac": json.loads(json.dumps(dataclasses.asdict(sac))),
         **env_desc,
         "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
-        "devices": len(jax.devices()) if devices is None else devices,
+        "devices": devices,
         "command": " ".join(sys.argv),
     }
     (run_dir / "config.json").write_text(json.dumps(record, indent=2))

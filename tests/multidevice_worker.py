@@ -132,6 +132,15 @@ def main(out: Path) -> None:
         except ValueError as err:
             errors[name] = str(err)
     info["errors"] = errors
+
+    # train.py's default device count: the most of the 4 that split every batch evenly
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import train as train_script
+
+    info["default_devices"] = {
+        str(n): train_script._default_devices(dataclasses.replace(SAC, num_envs=n, batch_size=12, buffer_size=48, num_eval_envs=4))
+        for n in (1, 2, 3, 4, 8)
+    }
     (out / "info.json").write_text(json.dumps(info, indent=2))
 
 

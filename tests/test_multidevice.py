@@ -121,3 +121,11 @@ def test_bad_device_counts_are_clear_errors(out):
     assert "(executions per stage) (2) must be divisible by the number of devices (4)" in (
         errors["ga_executions"])
     assert "devices=8 but JAX sees only 4" in errors["too_many_devices"]
+
+
+def test_train_script_defaults_to_the_devices_that_split_evenly(out):
+    # 4 devices, batch 12, buffer 48, 4 eval envs; the count tried goes 4, 3, 2, 1 until all
+    # four sizes divide: num_envs 1 -> 1 (the Pendulum default); 2 -> 2; 3 -> 1 (4 % 3 on the
+    # eval envs, 3 % 2 on the envs); 4 -> 4; 8 -> 4.
+    assert _info(out)["default_devices"] == {"1": 1, "2": 2, "3": 1, "4": 4, "8": 4}
+
