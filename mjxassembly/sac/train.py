@@ -616,11 +616,18 @@ class Trainer:
         level = jnp.where(restart, 0, s.lr_level)
         level = jnp.maximum(level, jnp.where(window.full(), passed, 0))
 
-        if self.self_resetting:  # it has reset itself; only a broken new state needs our reset
-            reset_mask = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
+        if self.self_resetting and "valid" in nxt.info:
+            # It resets itself and flags the transitions it had to repair (a diverged env is
+            # reset inside its step): nothing for us to reset, and no second copy of its reset
+            # program in the compiled epoch (for the MJX installation env a 20k-line graph,
+            # a large share of the epoch's compile time).
+            env_state = nxt
         else:
-            reset_mask = done | ~valid
-        env_state = self._reset_where(nxt, reset_mask, key_reset, extra)
+            if self.self_resetting:  # it has reset itself; only a broken new state needs ours
+                reset_mask = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
+            else:
+                reset_mask = done | ~valid
+            env_state = self._reset_where(nxt, reset_mask, key_reset, extra)
         ended = done | ~valid
 
         lr = jnp.asarray(self.lr_schedule, jnp.float32)[level]
