@@ -55,9 +55,9 @@ import warnings
 # the chain depth (the Panda's kinematics: 17 s a call with them, 9 ms without), and the
 # multi-threaded Eigen Cholesky was seen to deadlock vmapped MJX on 2 cores (tests/conftest.py
 # sets the same flags). Both are CPU-backend flags; set before JAX starts.
-for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
+
+set_cpu_flags()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import jax.numpy as jnp  # noqa: E402

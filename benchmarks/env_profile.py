@@ -33,9 +33,9 @@ import sys
 import time
 
 # CPU-backend flags as in tests/conftest.py (see benchmarks/env_throughput.py).
-for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
+
+set_cpu_flags()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import jax.numpy as jnp  # noqa: E402

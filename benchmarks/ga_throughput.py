@@ -40,9 +40,9 @@ import time
 
 # CPU-backend flags (see tests/conftest.py): no fusion emitters (MJX's tree scans), no
 # multi-threaded Eigen (a vmapped-Cholesky deadlock seen on 2 cores). Set before JAX starts.
-for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
+
+set_cpu_flags()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -60,9 +60,9 @@ if _pre_args.engine == "c" and _pre_args.c_backend == "cpu":
 # On the CPU backend XLA's fusion emitters make MJX's kinematic-tree scans exponentially slow in
 # the chain depth, and the multi-threaded Eigen Cholesky was seen to deadlock vmapped MJX on a
 # 2-core host (tests/conftest.py sets the same flags). Both are CPU-backend flags only.
-for _flag in ("--xla_cpu_multi_thread_eigen=false", "--xla_cpu_use_fusion_emitters=false"):
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
+from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
+
+set_cpu_flags()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import numpy as np  # noqa: E402

@@ -17,6 +17,7 @@ import pytest
 
 from mjxassembly import SCENES_DIR
 from mjxassembly.envs import cable, cable_scene
+from mjxassembly.xla_flags import set_cpu_flags
 
 
 # --- scene ---------------------------------------------------------------------------------
@@ -260,7 +261,7 @@ def test_mjx_agrees_with_c_on_a_reduced_cable():
     # exponentially with the chain's depth (the Panda's forward kinematics alone took 17 s a
     # call, 9 ms without), which is what made MJX compile and run so slowly here.
     env = dict(os.environ)
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+    set_cpu_flags(env)
     proc = subprocess.run([sys.executable, "-c", _MJX_VS_C], env=env, capture_output=True, text=True,
                           timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
