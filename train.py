@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tau", type=float, help="Polyak rate of the target critics (thesis 0.02)")
     p.add_argument("--init-alpha", type=float,
                    help="initial SAC temperature (installation 0.1, pendulum 1)")
+    p.add_argument("--target-entropy", type=float,
+                   help="entropy target of the temperature loss, nats (default -|A|: -6 for "
+                        "the installation task, -1 for pendulum)")
     p.add_argument("--bootstrap-truncation", choices=("on", "off"),
                    help="bootstrap through time-limit ends (installation: off, the 100-step "
                         "limit is terminal as in the thesis; pendulum: on)")
@@ -112,6 +115,7 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         alpha_learning_rate=pick(args.lr, d["lr"]),
         tau=pick(args.tau, d["tau"]),
         init_alpha=pick(args.init_alpha, d["init_alpha"]),
+        target_entropy=args.target_entropy,
         bootstrap_truncation=(
             d["bootstrap_truncation"] if args.bootstrap_truncation is None
             else args.bootstrap_truncation == "on"

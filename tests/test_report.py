@@ -78,3 +78,14 @@ def test_train_cli_help():
     assert out.returncode == 0
     for flag in ("--task", "--env", "--steps", "--run-dir", "--resume", "--engine", "--num-envs"):
         assert flag in out.stdout
+
+
+def test_train_cli_target_entropy_reaches_the_sac_config():
+    sys.path.insert(0, str(ROOT))
+    import train as train_script
+
+    parser = train_script._parser()
+    default = train_script._sac_config(parser.parse_args([]), "installation", "cpu")
+    assert default.target_entropy is None  # the trainer then uses -|A| = -6
+    set_ = train_script._sac_config(parser.parse_args(["--target-entropy", "-3"]), "installation", "cpu")
+    assert set_.target_entropy == -3.0
