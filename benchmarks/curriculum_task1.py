@@ -1,0 +1,221 @@
+"""Task 1 (ramp) through the CGRLS curriculum, and the no-curriculum baseline (issue 5 exp. 1, 2).
+
+Curriculum (exp. 1): ``train.py``'s Task 1 run -- `mjxassembly.sac.train` with a
+`mjxassembly.curriculum.CurriculumHook` on the 8 stages of thesis Tables 3-4 / 3-5, reward R3,
+the installation SAC defaults (400 x 300, 100-step terminal limit, temperature 0.1). Recorded:
+wall time, each stage's entry (env steps at the end of the chunk it was entered in, its exact
+episode count, wall seconds) and the success at the final stage. Thesis Sec. 4.3: about 98 %
+at the final stage; issue 5 asks for >= 98 % within 15 minutes on one H100.
+
+No curriculum (exp. 2, ``--no-curriculum``): the same training with every episode drawn from
+Task 1's final stage from the start (thesis Fig. 29: about 0 % after 80,000 episodes).
+
+    python benchmarks/curriculum_task1.py --steps 3000000 --time-budget 480 --out runs/task1
+    python benchmarks/curriculum_task1.py --no-curriculum --steps 3000000 --time-budget 480 --out runs/task1
+    python benchmarks/curriculum_task1.py --plot-only --out runs/task1
+    python benchmarks/curriculum_task1.py --quick --out /tmp/task1   # CPU smoke test
+
+``--time-budget`` (s, counted from the start of the script, compile included) ends the run
+cleanly after the last chunk that fits and writes what exists. Writes, per mode
+(``curriculum`` / ``no_curriculum``), ``<out>/<mode>.csv`` (one row per chunk, with
+``wall_seconds``) and ``<out>/<mode>.json`` (summary, stage entries, curriculum events), and
+``<out>/task1_curriculum.png``: success rate over the last 100 episodes vs episodes with the
+stage changes marked (both modes if both ran) and the curriculum stage vs wall minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import sac_run
+
+MODES = ("curriculum", "no_curriculum")
+
+
+def final_stage_vector(curriculum):
+    """Curriculum vector ``[144]`` of the last stage's first top task (Task 1 has one, the
+    ramp), from `mjxassembly.curriculum.compile_tables` without spare stage slots."""
+    from mjxassembly import curriculum as cgrls
+
+    if len(curriculum.top_tasks) != 1:
+        raise ValueError(f"{curriculum.name} has {len(curriculum.top_tasks)} top tasks; "
+                         "the no-curriculum baseline pins one (Task 1)")
+    tables = cgrls.compile_tables(curriculum, cgrls.CurriculumConfig(spare_stages=0))
+    return tables.vectors[len(curriculum.stages) - 1, 0]
+
+
+def stage_entries(history, rows):
+    """Stage entries from `CurriculumHook.history` events ("start", "advance", "insert") with
+    the wall seconds of the chunk row with the same env step (``rows`` from `sac_run.Recorder`).
+    Returns a list of dicts: stage, stage_name, event, env_steps, episodes, wall_seconds."""
+    wall = {int(r["step"]): r["wall_seconds"] for r in rows}
+    return [
+        {"stage": e["stage"], "stage_name": e["stage_name"], "event": e["event"],
+         "env_steps": e["env_steps"], "episodes": e["episodes"], "wall_seconds": wall.get(e["env_steps"])}
+        for e in history if e["event"] in ("start", "advance", "insert")
+    ]
+
+
+def run(mode: str, args, t_script: float) -> dict:
+    import jax
+
+    from mjxassembly import curriculum as cgrls
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.sac import train
+
+    from reward_versions import _fixed_hook
+
+    gpu = jax.default_backend() == "gpu"
+    num_envs = args.num_envs or (256 if gpu else 8)
+    config = sac_run.installation_sac_config(
+        args.steps, num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        buffer_size=args.buffer_size)
+    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
+    task1 = cgrls.load("task1")
+    if mode == "curriculum":
+        hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,
+                                    set_curriculum=env.set_curriculum)
+    else:
+        hook = _fixed_hook(final_stage_vector(task1))
+    key = jax.random.PRNGKey(args.seed)
+    compile_s = sac_run.precompile(env, config, hook, key)
+    out = Path(args.out)
+    csv = out / f"{mode}.csv"
+    if csv.exists():
+        csv.unlink()
+    t0 = time.perf_counter()
+    deadline = t_script + args.time_budget if args.time_budget else None
+    rec = sac_run.Recorder(csv, t0, deadline)
+    stopped = False
+    try:
+        train(env, config, progress_fn=rec, key=key, hook=hook)
+    except sac_run.BudgetReached:
+        stopped = True
+    rows = rec.rows
+    last = rows[-1] if rows else {}
+    result = {
+        "mode": mode, "device": sac_run.device_name(), "engine": env.physics.engine,
+        "seed": args.seed, "num_envs": num_envs, "hidden_sizes": list(config.hidden_sizes),
+        "grad_updates_per_step": config.grad_updates_per_step,
+        "env_steps_planned": config.num_timesteps, "env_steps": last.get("step", 0),
+        "episodes": last.get("training/episodes"), "stopped_by_time_budget": stopped,
+        "compile_seconds": compile_s, "train_wall_seconds": last.get("wall_seconds"),
+        "steps_per_second": last.get("steps_per_second"),
+        "success_rate_last_100": last.get("training/success_rate"),
+        "eval_success_rate_latest": sac_run.last_value(rows, "eval/success_rate"),
+    }
+    if mode == "curriculum":
+        n_stages = len(hook.curriculum.stages)
+        at_final = int(last.get("curriculum/stage", -1)) == n_stages - 1
+        final_rows = [r for r in rows if int(r.get("curriculum/stage", -1)) == n_stages - 1]
+        reached_98 = sac_run.first_reaching(final_rows, "curriculum/success_rate", 0.98,
+                                            "curriculum/window_episodes", hook.config.window)
+        result.update({
+            "stages": n_stages, "final_stage_reached": at_final,
+            "final_stage_name": hook.curriculum.stages[-1].name,
+            "stage_reached": hook.curriculum.stages[int(last.get("curriculum/stage", 0))].name,
+            "final_stage_success_rate": last.get("curriculum/success_rate") if at_final else None,
+            "final_stage_window_episodes": last.get("curriculum/window_episodes") if at_final else None,
+            "wall_seconds_to_98_at_final": reached_98["wall_seconds"] if reached_98 else None,
+            "stage_entries": stage_entries(hook.history, rows),
+            "curriculum_events": hook.history,
+            "curriculum_config": {"success_threshold": hook.config.success_threshold,
+                                  "window": hook.config.window,
+                                  "stall_episodes": hook.config.stall_episodes},
+        })
+    (out / f"{mode}.json").write_text(json.dumps(result, indent=2, default=float))
+    return result
+
+
+def plot(out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjxassembly import curriculum as cgrls
+    from mjxassembly import report
+
+    data = {m: report.read_csv(out / f"{m}.csv") for m in MODES if (out / f"{m}.csv").exists()}
+    fig, (ax, ax_stage) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 2]})
+    labels = {"curriculum": "CGRLS curriculum", "no_curriculum": "final stage only (no curriculum)"}
+    for mode, d in data.items():
+        ax.plot(d["training/episodes"], d["training/success_rate"], label=labels[mode])
+    cur = data.get("curriculum")
+    if cur is not None and "curriculum/stage_number" in cur:
+        rows = [dict(zip(cur, vals)) for vals in zip(*cur.values())]
+        steps, names = cgrls.stage_change_markers(rows, step_key="training/episodes")
+        cgrls.plot_stage_markers(ax, steps[1:], names[1:])
+        minutes = [w / 60 for w in cur["wall_seconds"]]
+        ax_stage.step(minutes, cur["curriculum/stage_number"], where="post")
+        ax_stage.set_xlabel("training wall time (min, compile excluded)")
+        ax_stage.set_ylabel("curriculum stage")
+        ax_stage.set_ylim(0.5, max(8.0, max(cur["curriculum/stage_number"])) + 0.5)
+        ax_stage.grid(alpha=0.3)
+    else:
+        ax_stage.set_axis_off()
+    ax.set_xlabel("episodes")
+    ax.set_ylabel("success rate (last 100 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("Task 1 (ramp), thesis Tables 3-4 / 3-5")
+    ax.grid(alpha=0.3)
+    if data:
+        ax.legend(loc="lower right")
+    fig.tight_layout()
+    path = out / "task1_curriculum.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    t_script = time.perf_counter()
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--no-curriculum", action="store_true",
+                   help="baseline: every episode from Task 1's final stage (exp. 2)")
+    p.add_argument("--steps", type=int, default=3_000_000, help="env steps (rounded up to whole chunks)")
+    p.add_argument("--time-budget", type=float,
+                   help="wall seconds from the script's start (compile included) after which the "
+                        "run stops cleanly at a chunk end")
+    p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
+    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (64 GPU / 8 CPU)")
+    p.add_argument("--buffer-size", type=int, default=1_000_000)
+    p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
+    p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
+    p.add_argument("--quick", action="store_true",
+                   help="CPU smoke test: 400 steps, 4 envs, c engine, 2 gradient steps, 4k buffer")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.steps, args.num_envs, args.engine = 400, 4, "c"
+        args.grad_updates, args.buffer_size = 2, 4096
+    if args.time_budget is not None and args.time_budget <= 0:
+        p.error(f"--time-budget must be > 0, got {args.time_budget}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.plot_only:
+        mode = "no_curriculum" if args.no_curriculum else "curriculum"
+        r = run(mode, args, t_script)
+        sr = r["success_rate_last_100"]
+        line = (f"{mode}: {r['env_steps']} env steps, {r['episodes']:.0f} episodes, "
+                f"success (last 100) {sr if sr is None else round(sr, 3)}, "
+                f"train {r['train_wall_seconds']:.0f} s + compile {r['compile_seconds']:.0f} s, "
+                f"{r['steps_per_second']:.0f} steps/s" + (" [time budget]" if r["stopped_by_time_budget"] else ""))
+        print(line)
+        if mode == "curriculum":
+            print(f"{'stage':>6} {'event':>8} {'env steps':>10} {'episodes':>9} {'wall s':>7}")
+            for e in r["stage_entries"]:
+                w = "" if e["wall_seconds"] is None else f"{e['wall_seconds']:.0f}"
+                print(f"{e['stage_name']:>6} {e['event']:>8} {e['env_steps']:>10} {e['episodes']:>9} {w:>7}")
+            print(f"reached stage {r['stage_reached']} of {r['final_stage_name']}; final-stage success "
+                  f"{r['final_stage_success_rate']} over {r['final_stage_window_episodes']} episodes")
+    print(plot(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,235 @@
+"""Network sizes of thesis Table 4-1 on the fixed setting of Sec. 4.1 (issue 5 exp. 4).
+
+Each size trains actor and critics of that width (installation SAC defaults otherwise: reward
+R3, 100-step terminal limit, temperature 0.1) on the fixed setting of Sec. 4.1 -- every
+episode from the ramp with UR5e-1's tool at [0.06, 0.03, 0] m, no rotation (the
+`reward_versions.py` setting) -- and records the episodes and the minutes of training (compile
+excluded) until the success rate over the last 100 episodes first reaches 30 %, per seed, then
+mean +- std over the seeds that reached it. Seeds of one size run one after another in one
+process and share one compiled program; each size compiles its own (about 95 s on an H100).
+
+    python benchmarks/network_sizes.py --sizes 400x300 --seeds 0 1 2 --steps 500000 --time-budget 540 --out runs/netsizes
+    python benchmarks/network_sizes.py --plot-only --out runs/netsizes
+    python benchmarks/network_sizes.py --quick --out /tmp/netsizes   # CPU smoke test
+
+``--time-budget`` (s from the script's start, compile included): a run stops cleanly at the
+last chunk that fits; later runs are skipped and reported as not run. Results merge into
+``<out>/results.json`` across calls (one entry per size and seed). Writes
+``<out>/<size>_s<seed>.csv`` (one row per chunk, with ``wall_seconds``), ``<out>/results.json``
+and ``<out>/network_sizes.png`` (success-rate curves; episodes to 30 % against the thesis).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import sac_run
+
+SIZES = ("64x64", "256x256", "400x300", "512x512", "64x64x64", "256x256x256")
+"""Thesis Table 4-1's model sizes (hidden layer widths of actor and critics)."""
+
+THRESHOLD = 0.3
+"""Table 4-1 measures the episodes and minutes to a 30 % success rate."""
+
+THESIS_TABLE_4_1 = {
+    "64x64": (36394, 2912, 183.12, 10.12),
+    "256x256": (10982, 1117, 12.17, 1.61),
+    "400x300": (2429, 205, 2.38, 0.19),
+    "512x512": (2121, 181, 2.88, 0.29),
+    "64x64x64": (1512, 185, 3.09, 0.35),
+    "256x256x256": (1269, 149, 2.25, 0.15),
+}
+"""Thesis Table 4-1: (episodes to 30 % mean, std, minutes to 30 % mean, std)."""
+
+
+def parse_size(text: str) -> tuple[int, ...]:
+    """'400x300' -> (400, 300)."""
+    try:
+        widths = tuple(int(w) for w in text.lower().split("x"))
+    except ValueError:
+        widths = ()
+    if not widths or any(w <= 0 for w in widths):
+        raise ValueError(f"network size must look like 400x300 (positive widths), got {text!r}")
+    return widths
+
+
+def reach(rows, threshold: float = THRESHOLD, window: int = 100) -> dict:
+    """Episodes and training minutes at the first chunk whose last-``window``-episode success
+    rate reaches ``threshold`` over a full window (chunk granularity), or None for both."""
+    row = sac_run.first_reaching(rows, "training/success_rate", threshold,
+                                 "training/window_episodes", window)
+    if row is None:
+        return {"episodes_to_30": None, "minutes_to_30": None}
+    return {"episodes_to_30": row["training/episodes"], "minutes_to_30": row["wall_seconds"] / 60}
+
+
+def summarise(results: dict) -> dict:
+    """Per size: seeds run, seeds that reached 30 %, and mean / std (sample, n-1; 0 for one
+    seed) of episodes and minutes over those."""
+    table = {}
+    for size, per_seed in results.items():
+        hit = [r for r in per_seed.values() if r["episodes_to_30"] is not None]
+        entry = {"seeds": len(per_seed), "reached": len(hit)}
+        for k in ("episodes_to_30", "minutes_to_30"):
+            vals = [r[k] for r in hit]
+            entry[k] = (statistics.fmean(vals), statistics.stdev(vals) if len(vals) > 1 else 0.0) if vals else None
+        table[size] = entry
+    return table
+
+
+def run_size(size: str, seeds, args, deadline) -> dict:
+    import jax
+
+    from mjxassembly.envs import installation_task as task
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.sac import train
+
+    from reward_versions import FIXED_TOOL, _fixed_hook
+
+    gpu = jax.default_backend() == "gpu"
+    num_envs = args.num_envs or (256 if gpu else 8)
+    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
+    hook = _fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=FIXED_TOOL))
+    out = Path(args.out)
+    results = {}
+    compile_s = None
+    for seed in seeds:
+        if deadline is not None and time.perf_counter() >= deadline:
+            print(f"{size} seed {seed}: not run (time budget)")
+            continue
+        config = sac_run.installation_sac_config(
+            args.steps, num_envs, gpu, hidden=parse_size(size), seed=seed,
+            grad_updates=args.grad_updates, buffer_size=args.buffer_size)
+        key = jax.random.PRNGKey(seed)
+        if compile_s is None:
+            compile_s = sac_run.precompile(env, config, hook, key)
+        csv = out / f"{size}_s{seed}.csv"
+        if csv.exists():
+            csv.unlink()
+        rec = sac_run.Recorder(csv, time.perf_counter(), deadline)
+        stopped = False
+        try:
+            train(env, config, progress_fn=rec, key=key, hook=hook)
+        except sac_run.BudgetReached:
+            stopped = True
+        last = rec.rows[-1] if rec.rows else {}
+        results[str(seed)] = {
+            **reach(rec.rows), "device": sac_run.device_name(), "engine": env.physics.engine,
+            "num_envs": num_envs, "env_steps": last.get("step", 0),
+            "episodes": last.get("training/episodes"),
+            "success_rate_last_100": last.get("training/success_rate"),
+            "train_wall_seconds": last.get("wall_seconds"), "compile_seconds": compile_s,
+            "steps_per_second": last.get("steps_per_second"), "stopped_by_time_budget": stopped,
+        }
+        r = results[str(seed)]
+        to30 = ("not reached" if r["episodes_to_30"] is None
+                else f"{r['episodes_to_30']:.0f} episodes / {r['minutes_to_30']:.2f} min")
+        print(f"{size} seed {seed}: 30 % {to30}; {r['episodes']:.0f} episodes, "
+              f"success {r['success_rate_last_100']:.3f}, {r['train_wall_seconds']:.0f} s "
+              f"(compile {compile_s:.0f} s), {r['steps_per_second']:.0f} steps/s"
+              + (" [time budget]" if stopped else ""))
+    return results
+
+
+def plot(out: Path, table: dict) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjxassembly import report
+
+    sizes = list(SIZES) + [s for s in table if s not in SIZES]
+    fig, (ax, ax_bar) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for i, size in enumerate(sizes):
+        for j, path in enumerate(sorted(out.glob(f"{size}_s*.csv"))):
+            d = report.read_csv(path)
+            ax.plot(d["training/episodes"], d["training/success_rate"], color=f"C{i}", alpha=0.8,
+                    label=size if j == 0 else None)
+    ax.axhline(THRESHOLD, color="0.5", linestyle="--", linewidth=0.8)
+    ax.set_xlabel("episodes")
+    ax.set_ylabel("success rate (last 100 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("Fixed setting of Sec. 4.1, one line per seed")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    x = range(len(sizes))
+    thesis = [THESIS_TABLE_4_1.get(s, (math.nan, 0.0)) for s in sizes]
+    ax_bar.bar([i - 0.2 for i in x], [t[0] for t in thesis], 0.4, yerr=[t[1] for t in thesis],
+               label="thesis Table 4-1", color="0.7")
+    ours = [table.get(s, {}).get("episodes_to_30") for s in sizes]
+    ax_bar.bar([i + 0.2 for i in x], [o[0] if o else math.nan for o in ours], 0.4,
+               yerr=[o[1] if o else 0.0 for o in ours], label="this run", color="C0")
+    ax_bar.set_xticks(list(x), sizes, rotation=30)
+    ax_bar.set_yscale("log")
+    ax_bar.set_ylabel("episodes to 30 % success (mean +- std)")
+    ax_bar.legend(fontsize="small")
+    fig.tight_layout()
+    path = out / "network_sizes.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    t_script = time.perf_counter()
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", nargs="+", default=list(SIZES),
+                   help=f"hidden widths, e.g. 400x300 (default: {' '.join(SIZES)})")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=500_000, help="env steps per run (rounded up to whole chunks)")
+    p.add_argument("--time-budget", type=float,
+                   help="wall seconds from the script's start (compile included) for all runs")
+    p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
+    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (64 GPU / 8 CPU)")
+    p.add_argument("--buffer-size", type=int, default=1_000_000)
+    p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+    p.add_argument("--out", default="runs/network_sizes", help="output dir")
+    p.add_argument("--plot-only", action="store_true", help="only redraw the figure from results.json and the CSVs")
+    p.add_argument("--quick", action="store_true",
+                   help="CPU smoke test: 64x64 and 64x64x64, seeds 0 1, 400 steps, 4 envs, c engine")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.sizes, args.seeds, args.steps, args.num_envs, args.engine = ["64x64", "64x64x64"], [0, 1], 400, 4, "c"
+        args.grad_updates, args.buffer_size = 2, 4096
+    for size in args.sizes:
+        try:
+            parse_size(size)
+        except ValueError as e:
+            p.error(str(e))
+    if args.time_budget is not None and args.time_budget <= 0:
+        p.error(f"--time-budget must be > 0, got {args.time_budget}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.json"
+    saved = json.loads(results_path.read_text()) if results_path.exists() else {}
+    results = saved.get("runs", {})
+    deadline = t_script + args.time_budget if args.time_budget else None
+    if not args.plot_only:
+        for size in args.sizes:
+            if deadline is not None and time.perf_counter() >= deadline:
+                print(f"{size}: not run (time budget)")
+                continue
+            results[size] = {**results.get(size, {}), **run_size(size, args.seeds, args, deadline)}
+            table = summarise(results)
+            results_path.write_text(json.dumps({"runs": results, "table": table}, indent=2))
+    table = summarise(results)
+    print(f"{'size':>12} {'seeds':>5} {'reached':>7} {'episodes to 30 %':>18} {'minutes to 30 %':>16} "
+          f"{'thesis episodes':>16} {'thesis min':>12}")
+    fmt = lambda v, f: "-" if v is None else f"{v[0]:{f}} +- {v[1]:{f}}"  # noqa: E731
+    for size, e in table.items():
+        th = THESIS_TABLE_4_1.get(size)
+        print(f"{size:>12} {e['seeds']:>5} {e['reached']:>7} {fmt(e['episodes_to_30'], '.0f'):>18} "
+              f"{fmt(e['minutes_to_30'], '.2f'):>16} {fmt(th[:2] if th else None, '.0f'):>16} "
+              f"{fmt(th[2:] if th else None, '.2f'):>12}")
+    print(plot(out, table))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

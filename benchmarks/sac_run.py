@@ -1,0 +1,122 @@
+"""Shared pieces of the issue-5 training benchmarks (curriculum_task1.py, network_sizes.py).
+
+- :func:`installation_sac_config`: ``train.py``'s installation defaults (thesis Sec. 3.5.2:
+  400 x 300, tau 0.02, batch 256, 100-step terminal limit; temperature 0.1), with the run
+  length rounded up to whole chunks so every chunk runs one compiled program.
+- :func:`precompile`: compile the training chunk and the evaluation before the clock of a
+  wall-time budget starts, and report the seconds it took.
+- :class:`Recorder`: the ``progress_fn`` of a run: CSV row per chunk with the wall seconds
+  since the run began, and a clean stop (:class:`BudgetReached`) before a chunk would end past
+  the wall budget.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+
+class BudgetReached(Exception):
+    """Raised by :class:`Recorder` after the last chunk that fits the wall budget."""
+
+
+def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400, 300), seed: int = 0,
+                            grad_updates: int | None = None, buffer_size: int = 1_000_000,
+                            reports: int = 100):
+    """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps.
+
+    ``reports``: about how many chunks (CSV rows, stage-change and budget checks) the run is
+    split into. The epochs are rounded up to a multiple of the chunk, so the run may be up to
+    one chunk (``<= steps / reports``) longer than ``steps``.
+    """
+    from mjxassembly.sac import SACConfig
+
+    if steps < 2 or num_envs < 1 or reports < 1:
+        raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1; got {steps}, {num_envs}, {reports}")
+    epochs = -(-steps // num_envs)
+    chunk = max(1, min(1000, epochs // reports))
+    epochs = -(-epochs // chunk) * chunk
+    total = epochs * num_envs
+    return SACConfig(
+        num_envs=num_envs, num_timesteps=total, batch_size=256, hidden_sizes=tuple(hidden),
+        learning_rate=3e-4, alpha_learning_rate=3e-4, tau=0.02, buffer_size=buffer_size,
+        learning_starts=min(10_000, total // 2),
+        grad_updates_per_step=grad_updates or (64 if gpu else 8), episode_length=100,
+        init_alpha=0.1, bootstrap_truncation=False, epochs_per_chunk=chunk,
+        eval_interval=max(total // 10, num_envs), seed=seed,
+    )
+
+
+def precompile(env, config, hook, key) -> float:
+    """Compile the chunk program and the evaluation that ``sac.train(env, config, hook=hook)``
+    will use (the trainer cache shares them), so a wall budget counts training only.
+    Returns the seconds spent (initial state, compile, one evaluation)."""
+    import jax
+
+    from mjxassembly.sac.train import get_trainer
+
+    t0 = time.perf_counter()
+    trainer = get_trainer(env, config, hook)
+    state = trainer.init(key)
+    trainer.compile_chunk(state, config.epochs_per_chunk)
+    jax.block_until_ready(trainer.evaluate(state.actor_params, key, state.extra))
+    del state
+    return time.perf_counter() - t0
+
+
+class Recorder:
+    """``progress_fn`` that writes a CSV row per chunk and enforces a wall budget.
+
+    Each row gets ``wall_seconds`` (since ``t0``, :func:`time.perf_counter` seconds) and the
+    ``extra`` columns (e.g. the seed). ``deadline``: perf-counter time by which the run must
+    end (None: no budget); after a chunk, if another chunk as long as the last one would end
+    past it, :class:`BudgetReached` is raised -- the row is written first.
+    """
+
+    def __init__(self, csv_path: str | Path, t0: float, deadline: float | None = None,
+                 extra: Mapping[str, float] | None = None):
+        from mjxassembly import report
+
+        path = Path(csv_path)
+        self.sink = report.CSVSink(path)
+        self.t0 = t0
+        self.deadline = deadline
+        self.extra = dict(extra or {})
+        self.rows: list[dict[str, Any]] = []
+        self._last = time.perf_counter()
+
+    def __call__(self, step: int, metrics: Mapping[str, float]) -> None:
+        now = time.perf_counter()
+        row = {**metrics, **self.extra, "wall_seconds": now - self.t0}
+        self.rows.append({"step": step, **row})
+        self.sink(step, row)
+        chunk, self._last = now - self._last, now
+        if self.deadline is not None and now + chunk > self.deadline:
+            raise BudgetReached(f"wall budget reached after env step {step}")
+
+
+def first_reaching(rows, key: str, threshold: float, min_key: str | None = None, min_value: float = 0.0):
+    """The first row whose ``key`` is >= ``threshold`` (and ``min_key`` >= ``min_value``), or
+    None. NaN cells never qualify."""
+    for row in rows:
+        value = row.get(key, math.nan)
+        if value == value and value >= threshold and (min_key is None or row.get(min_key, 0.0) >= min_value):
+            return row
+    return None
+
+
+def last_value(rows, key: str):
+    """The last non-NaN ``key`` in ``rows`` (e.g. the latest evaluation), or None."""
+    for row in reversed(rows):
+        value = row.get(key)
+        if value is not None and value == value:
+            return float(value)
+    return None
+
+
+def device_name() -> str:
+    import jax
+
+    return f"{jax.default_backend()}: {jax.devices()[0].device_kind}"

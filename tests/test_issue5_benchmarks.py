@@ -1,0 +1,110 @@
+"""Pure helpers of the issue-5 training benchmarks (benchmarks/sac_run.py, curriculum_task1.py,
+network_sizes.py): run-length rounding, threshold crossings, seed statistics, stage entries."""
+
+import importlib.util
+import math
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+_BENCH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
+sys.path.insert(0, str(_BENCH))  # the scripts import their sibling sac_run.py
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+sac_run = _load("sac_run")
+curriculum_task1 = _load("curriculum_task1")
+network_sizes = _load("network_sizes")
+
+
+def test_sac_config_rounds_the_run_up_to_whole_chunks():
+    # 1,000,000 steps / 256 envs = 3906.25 -> 3907 epochs; chunk = 3907 // 100 = 39 epochs;
+    # ceil(3907 / 39) = 101 chunks -> 3939 epochs = 1,008,384 env steps.
+    c = sac_run.installation_sac_config(1_000_000, 256, gpu=True)
+    assert c.epochs_per_chunk == 39
+    assert c.num_timesteps == 3939 * 256 == 1_008_384
+    assert c.num_epochs % c.epochs_per_chunk == 0
+    assert (c.hidden_sizes, c.grad_updates_per_step, c.learning_starts) == ((400, 300), 64, 10_000)
+    # 400 steps / 4 envs = 100 epochs, chunk 1: no rounding; learning_starts = 400 // 2.
+    q = sac_run.installation_sac_config(400, 4, gpu=False, hidden=(64, 64))
+    assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 8)
+    with pytest.raises(ValueError, match="steps >= 2"):
+        sac_run.installation_sac_config(1, 4, gpu=False)
+
+
+def test_first_reaching_needs_a_full_window_and_skips_nan():
+    rows = [
+        {"r": 0.5, "n": 40.0},   # above threshold but the window holds only 40 episodes
+        {"r": math.nan, "n": 100.0},
+        {"r": 0.2, "n": 100.0},
+        {"r": 0.31, "n": 100.0, "id": 3},
+        {"r": 0.9, "n": 100.0},
+    ]
+    assert sac_run.first_reaching(rows, "r", 0.3, "n", 100)["id"] == 3
+    assert sac_run.first_reaching(rows, "r", 0.95, "n", 100) is None
+    assert sac_run.last_value([{"e": 0.1}, {"e": math.nan}, {}], "e") == 0.1
+
+
+def test_recorder_stops_before_a_chunk_would_pass_the_deadline(tmp_path):
+    import time
+
+    t0 = time.perf_counter()
+    rec = sac_run.Recorder(tmp_path / "a.csv", t0, deadline=t0 + 3600.0)
+    rec(10, {"x": 1.0})  # a chunk of ~0 s with an hour left: goes on
+    late = sac_run.Recorder(tmp_path / "b.csv", t0, deadline=t0 - 1.0)
+    with pytest.raises(sac_run.BudgetReached):
+        late(10, {"x": 1.0})
+    assert late.rows[0]["x"] == 1.0 and (tmp_path / "b.csv").read_text().startswith("step,x,wall_seconds")
+
+
+def test_network_size_parsing_reach_and_seed_statistics():
+    assert network_sizes.parse_size("256x256x256") == (256, 256, 256)
+    for bad in ("400-300", "0x64", ""):
+        with pytest.raises(ValueError, match="400x300"):
+            network_sizes.parse_size(bad)
+    rows = [
+        {"training/success_rate": 0.35, "training/window_episodes": 60.0, "training/episodes": 60.0,
+         "wall_seconds": 30.0},
+        {"training/success_rate": 0.30, "training/window_episodes": 100.0, "training/episodes": 2400.0,
+         "wall_seconds": 150.0},
+    ]
+    assert network_sizes.reach(rows) == {"episodes_to_30": 2400.0, "minutes_to_30": 2.5}  # 150 s / 60
+    runs = {"400x300": {"0": {"episodes_to_30": 2000.0, "minutes_to_30": 2.0},
+                        "1": {"episodes_to_30": 3000.0, "minutes_to_30": 4.0},
+                        "2": {"episodes_to_30": None, "minutes_to_30": None}}}
+    t = network_sizes.summarise(runs)["400x300"]
+    # Mean of 2000, 3000 = 2500; sample std = sqrt(((-500)^2 + 500^2) / 1) = 707.1.
+    assert (t["seeds"], t["reached"]) == (3, 2)
+    assert t["episodes_to_30"] == pytest.approx((2500.0, 707.10678))
+    assert t["minutes_to_30"] == pytest.approx((3.0, 1.41421356))
+
+
+def test_stage_entries_take_wall_seconds_of_the_chunk_row():
+    history = [
+        {"event": "start", "env_steps": 256, "episodes": 0, "stage": 0, "stage_name": "1"},
+        {"event": "advance", "env_steps": 51200, "episodes": 1013, "stage": 1, "stage_name": "2"},
+        {"event": "stall_unresolved", "env_steps": 90000, "episodes": 9000, "stage": 1, "stage_name": "2"},
+    ]
+    rows = [{"step": 256, "wall_seconds": 0.5}, {"step": 51200, "wall_seconds": 40.0}]
+    entries = curriculum_task1.stage_entries(history, rows)
+    assert [(e["stage_name"], e["episodes"], e["wall_seconds"]) for e in entries] == [("1", 0, 0.5), ("2", 1013, 40.0)]
+
+
+def test_final_stage_vector_is_the_last_row_of_the_compiled_tables():
+    from mjxassembly import curriculum as cgrls
+
+    task1 = cgrls.load("task1")
+    vec = np.asarray(curriculum_task1.final_stage_vector(task1))
+    tables = cgrls.compile_tables(task1, cgrls.CurriculumConfig())  # with spare slots
+    np.testing.assert_array_equal(vec, np.asarray(tables.vectors[len(task1.stages) - 1, 0]))
+    assert not np.array_equal(vec, np.asarray(tables.vectors[0, 0]))  # stage 8 differs from 1
+    with pytest.raises(ValueError, match="top tasks"):
+        curriculum_task1.final_stage_vector(cgrls.load("task2"))
