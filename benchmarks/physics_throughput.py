@@ -57,14 +57,12 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-# jaxlib 0.10's batched LAPACK Cholesky (vmapped MJX) waits on sub-tasks queued on the XLA:CPU
-# intra-op pool it runs in; with every pool thread doing so the process deadlocks (seen here on
-# 2 cores: both tf_XLAEigen threads in lapack_spotrf_ffi -> ParallelBatchMap). A single-threaded
-# Eigen pool avoids it; the flag only concerns the CPU backend.
-if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
-    ).strip()
+# The XLA:CPU flags of mjxassembly.xla_flags (the batched-Cholesky deadlock of vmapped MJX on
+# few cores; MJX compile/run time growing with chain depth under jaxlib < 0.11's fusion
+# emitters), as in the tests and the other benchmarks. Set before JAX starts.
+from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
+
+set_cpu_flags()
 
 import jax  # noqa: E402  (after XLA_FLAGS)
 import jax.numpy as jnp  # noqa: E402
