@@ -132,9 +132,10 @@ _MODEL_KNOBS = {
 }
 
 
-def make_variant(scene: Scene, variant: str) -> mujoco.MjModel:
-    """Compile ``scene`` with the knobs of ``variant`` (module docstring)."""
-    xml, edits = scene.xml, []
+def parse_variant(variant: str) -> tuple[list, list]:
+    """The knobs of ``variant`` (module docstring) as ``(numerics, edits)``: MJCF numerics
+    ``[(name, value)]`` and ``MjModel`` edits; ValueError for an unknown knob."""
+    numerics, edits = [], []
     for knob in variant.split("+"):
         if knob == "base":
             continue
@@ -145,11 +146,20 @@ def make_variant(scene: Scene, variant: str) -> mujoco.MjModel:
         elif m := re.fullmatch(r"ls(\d+)", knob):
             edits.append(_set_opt("ls_iterations", int(m.group(1))))
         elif m := re.fullmatch(r"maxcon(\d+)", knob):
-            xml = _numeric(xml, "max_contact_points", int(m.group(1)))
+            numerics.append(("max_contact_points", int(m.group(1))))
         elif m := re.fullmatch(r"maxpairs(\d+)", knob):
-            xml = _numeric(xml, "max_geom_pairs", int(m.group(1)))
+            numerics.append(("max_geom_pairs", int(m.group(1))))
         else:
             raise ValueError(f"unknown variant knob {knob!r} (see the module docstring)")
+    return numerics, edits
+
+
+def make_variant(scene: Scene, variant: str) -> mujoco.MjModel:
+    """Compile ``scene`` with the knobs of ``variant`` (module docstring)."""
+    numerics, edits = parse_variant(variant)
+    xml = scene.xml
+    for name, value in numerics:
+        xml = _numeric(xml, name, value)
     if scene.base_dir:
         # includes and assets resolve relative to the scene file
         path = Path(scene.base_dir) / f".physics_throughput_{os.getpid()}.xml"
@@ -341,10 +351,10 @@ def main(argv=None) -> None:
     p.add_argument("--out", type=Path, default=None, help="write the rows as JSON here")
     args = p.parse_args(argv)
     for v in args.variants:  # fail before any timing
-        for knob in v.split("+"):
-            if not (knob == "base" or knob in _MODEL_KNOBS
-                    or re.fullmatch(r"(iter|ls|maxcon|maxpairs)\d+", knob)):
-                p.error(f"unknown variant knob {knob!r}")
+        try:
+            parse_variant(v)
+        except ValueError as e:
+            p.error(str(e))
     meta = {
         "date": datetime.date.today().isoformat(),
         "device": str(jax.devices()[0].device_kind),
