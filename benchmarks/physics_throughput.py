@@ -6,9 +6,9 @@ Rows, per scene and model variant:
   reference rate ``r1``).
 * ``c``: the ``c`` engine of `mjxassembly.physics` through the jitted interface
   (``jit(lax.scan(vmap(model.step)))``, one ``pure_callback`` per call for the whole batch) on
-  all cores, with the scene's contact groups (``c``: ``Batch.rollout`` recording ``ncon`` per
-  substep, plus a replay of the envs that touched) and without (``c-nogroups``: no contact
-  matrix, one ``Batch.step(nstep=substeps)``).
+  all cores, with the scene's contact groups (``c``: ``Batch.rollout`` recording ``ncon`` and
+  ``qpos`` per substep, plus one ``mj_kinematics`` + ``mj_collision`` per (env, substep) that
+  touched) and without (``c-nogroups``: no contact matrix, one ``Batch.step(nstep=substeps)``).
   ``efficiency = rate / (ncores * r1)`` (target >= 70 %). ``--c-devices`` says where the
   jitted scan around the callback runs: ``cpu`` (the JAX CPU device, as on a CPU-only host,
   where the ``c`` engine is the default) and/or ``default`` (JAX's default device: on a GPU
