@@ -650,19 +650,6 @@ def _converged(err_pos, rot_err, config):
     return (jnp.linalg.norm(err_pos) <= config.pos_tol) & (rot_err <= config.rot_tol)
 
 
-def _dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config):
-    """One damped-least-squares iteration of :func:`solve_ik` from ``q`` with its residual
-    ``err`` [m] and Jacobian ``jac`` [m, n]; returns ``(q, err_pos, rot_err, err, jac)`` at the
-    new ``q``."""
-    m = jac.shape[0]
-    # Sugihara's error-dependent damping: large steps far away, Gauss-Newton close by.
-    damp = config.damping**2 + 0.5 * jnp.dot(err, err)
-    dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damp * jnp.eye(m, dtype=q.dtype), err)
-    dq = dq / jnp.maximum(jnp.max(jnp.abs(dq)) / config.max_step, 1.0)
-    q = jnp.clip(q + dq, lower, upper)
-    return (q, *_pose_residual(chain, q, target_pos, target_rot))
-
-
 def _solve(chain, q0, target_pos, target_rot, config, max_iters=None):
     """Bounded DLS iterations (at most ``max_iters``, a traced int allowed; None:
     ``config.max_iters``); returns ``(q, pos_error, rot_error, iterations, converged)``."""
@@ -675,7 +662,13 @@ def _solve(chain, q0, target_pos, target_rot, config, max_iters=None):
 
     def body(state):
         i, q, _, _, err, jac = state
-        return (i + 1, *_dls_iteration(chain, q, err, jac, target_pos, target_rot, lower, upper, config))
+        m = jac.shape[0]
+        # Sugihara's error-dependent damping: large steps far away, Gauss-Newton close by.
+        damp = config.damping**2 + 0.5 * jnp.dot(err, err)
+        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damp * jnp.eye(m, dtype=q.dtype), err)
+        dq = dq / jnp.maximum(jnp.max(jnp.abs(dq)) / config.max_step, 1.0)
+        q = jnp.clip(q + dq, lower, upper)
+        return (i + 1, q, *_pose_residual(chain, q, target_pos, target_rot))
 
     q0 = jnp.clip(q0, lower, upper)
     state = (jnp.int32(0), q0, *_pose_residual(chain, q0, target_pos, target_rot))
@@ -719,16 +712,8 @@ def solve_ik(chain, q0, target_pos, target_rot=None, config=SolveConfig()):
       run and return the closest configuration found), ``NOT_CONVERGED`` when the final error
       exceeds ``pos_tol`` or ``rot_tol``.
     """
-    q0 = _check_q(chain, q0)
-    target_pos, target_rot = _check_target(target_pos, target_rot, q0.dtype)
-    q, pos_error, rot_error, iterations, converged = _solve(
-        chain, q0, target_pos, target_rot, config
-    )
-    code = _flag(_out_of_reach(chain, target_pos, 0.0), IKFailure.OUT_OF_REACH) | _flag(
-        ~converged, IKFailure.NOT_CONVERGED
-    )
-    info = SolveInfo(code=code, pos_error=pos_error, rot_error=rot_error, iterations=iterations)
-    return q, code == 0, info
+    # One call of the whole loop: solve_ik_steps with the bound max_iters.
+    return solve_ik_steps(chain, q0, target_pos, target_rot, n_iters=config.max_iters, config=config)
 
 
 def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None,
@@ -756,7 +741,7 @@ def solve_ik_steps(chain, q, target_pos, target_rot=None, n_iters=1, budget=None
         raise ValueError(f"n_iters must be a Python int >= 1, got {n_iters!r}")
     q = _check_q(chain, q)
     target_pos, target_rot = _check_target(target_pos, target_rot, q.dtype)
-    limit = jnp.int32(n_iters) if budget is None else jnp.minimum(jnp.asarray(budget, jnp.int32), n_iters)
+    limit = n_iters if budget is None else jnp.minimum(jnp.asarray(budget, jnp.int32), n_iters)
     q, pos_error, rot_error, iterations, converged = _solve(
         chain, q, target_pos, target_rot, config, max_iters=limit
     )
