@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import json
-import os
 import platform
 import sys
 import time
