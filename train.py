@@ -23,8 +23,9 @@ from pathlib import Path
 
 import jax
 
-from mjxassembly import report
+from mjxassembly import report, sharding
 from mjxassembly.sac import SACConfig, train
+from mjxassembly.sac.train import SPLIT_FIELDS
 
 # Per-env defaults for flags left unset. Installation: the thesis's SAC settings (Sec. 3.5.2)
 # with many envs on a GPU; its 100-step limit is terminal (the thesis' done at ep_max; R2/R3
@@ -169,15 +170,12 @@ def _build_env(args, sac: SACConfig):
 def _default_devices(sac: SACConfig) -> int:
     """All devices JAX sees, or the most that split the batches evenly (Pendulum's single env
     runs on one device of a multi-GPU host instead of stopping with a divisibility error)."""
-    sizes = (sac.num_envs, sac.batch_size, sac.buffer_size, sac.num_eval_envs)
-    n = len(jax.devices())
-    while n > 1 and any(size % n for size in sizes):
-        n -= 1
+    sizes = {name: getattr(sac, name) for name in SPLIT_FIELDS}
+    n = sharding.max_devices(tuple(sizes.values()))
     if n < len(jax.devices()):
         logging.getLogger(__name__).info(
-            "using %d of %d devices: num_envs %d, batch_size %d, buffer_size %d and "
-            "num_eval_envs %d must split evenly (pass --devices to choose)",
-            n, len(jax.devices()), *sizes)
+            "using %d of %d devices: %s must split evenly (pass --devices to choose)",
+            n, len(jax.devices()), ", ".join(f"{k} {v}" for k, v in sizes.items()))
     return n
 
 

@@ -15,7 +15,7 @@ over the batch (losses, gradients) differs.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import jax
 import numpy as np
@@ -62,6 +62,15 @@ def check_divisible(what: str, value: int, mesh: Mesh, hint: str = "") -> None:
             f"{what} ({value}) must be divisible by the number of devices ({n}) to be split "
             f"evenly over them{'; ' + hint if hint else ''}"
         )
+
+
+def max_devices(sizes: Sequence[int], available: int | None = None) -> int:
+    """The most devices, at most ``available`` (default: all of ``jax.devices()``), that split
+    every one of ``sizes`` evenly (the rule `check_divisible` enforces); 1 divides anything."""
+    n = len(jax.devices()) if available is None else available
+    while n > 1 and any(size % n for size in sizes):
+        n -= 1
+    return n
 
 
 def constrain_batch(tree: Any, mesh: Mesh) -> Any:
