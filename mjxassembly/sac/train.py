@@ -389,6 +389,9 @@ def _tree_finite(tree: Any) -> jax.Array:
     return jnp.logical_and.reduce(jnp.stack(leaves))
 
 
+SPLIT_FIELDS = ("num_envs", "buffer_size", "batch_size", "num_eval_envs")
+"""`SACConfig` fields whose batches are split over the devices: each must be divisible by D."""
+
 _UPDATE_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q", "target_q")
 
 
@@ -415,7 +418,7 @@ class Trainer:
         devices: int | None = None,
     ):
         self.mesh = sharding.data_mesh(devices)
-        for name in ("num_envs", "buffer_size", "batch_size", "num_eval_envs"):
+        for name in SPLIT_FIELDS:
             sharding.check_divisible(
                 f"SACConfig.{name}", getattr(config, name), self.mesh,
                 "pass devices (train.py --devices) to use fewer devices",
