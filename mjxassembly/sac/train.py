@@ -22,7 +22,9 @@ with ``auto_reset = True`` such as `mjxassembly.envs.installation.InstallationEn
 own reset. Their ``obs`` after ``done`` belongs to the new episode, so the stored successor is
 ``info["next_obs"]`` when the env provides it; otherwise the critic loss ignores their truncated
 transitions. A transition with a non-finite value, or with ``info["valid"] == 0``, is never
-stored, and its episode is not counted.
+stored, and its episode is not counted. A self-resetting env gets a reset from the trainer only
+where its new state is non-finite, and none at all if it reports ``info["valid"]``: such an env
+(the installation env) restarts the envs it flags inside its own step.
 
 Devices: the same program runs on 1..D devices of a 1-D mesh (`mjxassembly.sharding`; ``devices``
 of `train` / `Trainer` restricts D). The env batch, the per-env counters and the replay buffer's
@@ -619,18 +621,17 @@ class Trainer:
         level = jnp.where(restart, 0, s.lr_level)
         level = jnp.maximum(level, jnp.where(window.full(), passed, 0))
 
-        if self.self_resetting and "valid" in nxt.info:
-            # It resets itself and flags the transitions it had to repair (a diverged env is
-            # reset inside its step): nothing for us to reset, and no second copy of its reset
-            # program in the compiled epoch (for the MJX installation env a 20k-line graph,
-            # a large share of the epoch's compile time).
-            env_state = nxt
+        # Restarts (module docstring): ours for an env that does not reset itself; for one that
+        # does, ours only for a broken new state, unless it flags info["valid"] (it has repaired
+        # those itself, and the epoch holds no second copy of its reset program: for the MJX
+        # installation env a 20k-line graph, a large share of the epoch's compile time).
+        if not self.self_resetting:
+            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra)
+        elif "valid" not in nxt.info:
+            broken = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
+            env_state = self._reset_where(nxt, broken, key_reset, extra)
         else:
-            if self.self_resetting:  # it has reset itself; only a broken new state needs ours
-                reset_mask = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
-            else:
-                reset_mask = done | ~valid
-            env_state = self._reset_where(nxt, reset_mask, key_reset, extra)
+            env_state = nxt
         ended = done | ~valid
 
         lr = jnp.asarray(self.lr_schedule, jnp.float32)[level]
