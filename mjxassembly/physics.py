@@ -629,7 +629,7 @@ class _CEngine:
         mutable = offset(s.mjSTATE_USERDATA)
         self._mutable = (mutable, mutable + m.nuserdata + mujoco.mj_stateSize(m, s.mjSTATE_PLUGIN))
         self._batch = None  # mujoco.batch.Batch, grown to the largest batch seen
-        self._expanded: set = set()
+        self._expanded: set = set()  # PARAM_FIELDS some rows of the Batch override
         self._lock = threading.Lock()
         self._member = model._membership
         self._shapes = {
@@ -749,9 +749,9 @@ class _CEngine:
                 rows[:n, u0:u1] = self._row0[u0:u1]
             for name, p in zip(names, params_in):
                 b.expand(name)[:n] = np.asarray(p).reshape((n,) + self._base[name].shape)
-            for name in self._expanded - set(names):  # fields a previous call overrode
-                b.expand(name)[:n] = self._base[name]
-            self._expanded |= set(names)
+            for name in self._expanded - set(names):  # fields a previous call overrode:
+                b.expand(name)[:] = self._base[name]  # every row, once
+            self._expanded = set(names)  # the fields whose rows may differ from the model
             for field in bodies + site_fields:  # bound before the call fills them
                 b.bind(field)
             qrec = None  # [n, substeps, nq]: qpos after each substep

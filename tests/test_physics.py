@@ -341,6 +341,14 @@ def test_c_engine_restores_overridden_fields_between_calls(models):
     after = _np(plain(qpos, qvel, ctrl))
     np.testing.assert_array_equal(before.qpos, after.qpos)
     np.testing.assert_array_equal(before.qvel, after.qvel)
+    # a smaller params-free call in between must not leave the rows past it overridden
+    jax.vmap(lambda q, v, u, p: model.step(model.reset(q, v, params=p), u, 4))(
+        qpos, qvel, ctrl, heavy
+    )
+    plain(qpos[:2], qvel[:2], ctrl[:2])
+    again = _np(plain(qpos, qvel, ctrl))
+    np.testing.assert_array_equal(before.qpos, again.qpos)
+    np.testing.assert_array_equal(before.qvel, again.qvel)
 
 
 # --- contacts and mocap, hand-built -------------------------------------------------------
