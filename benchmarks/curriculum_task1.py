@@ -64,9 +64,6 @@ def run(mode: str, args, t_script: float) -> dict:
 
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
-    from mjxassembly.sac import train
-
-    from reward_versions import _fixed_hook
 
     gpu = jax.default_backend() == "gpu"
     num_envs = args.num_envs or (256 if gpu else 8)
@@ -79,32 +76,18 @@ def run(mode: str, args, t_script: float) -> dict:
         hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,
                                     set_curriculum=env.set_curriculum)
     else:
-        hook = _fixed_hook(final_stage_vector(task1))
+        hook = sac_run.fixed_hook(final_stage_vector(task1))
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
     out = Path(args.out)
-    csv = out / f"{mode}.csv"
-    if csv.exists():
-        csv.unlink()
-    t0 = time.perf_counter()
     deadline = t_script + args.time_budget if args.time_budget else None
-    rec = sac_run.Recorder(csv, t0, deadline)
-    stopped = False
-    try:
-        train(env, config, progress_fn=rec, key=key, hook=hook)
-    except sac_run.BudgetReached:
-        stopped = True
-    rows = rec.rows
+    rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv", deadline)
     last = rows[-1] if rows else {}
     result = {
-        "mode": mode, "device": sac_run.device_name(), "engine": env.physics.engine,
-        "seed": args.seed, "num_envs": num_envs, "hidden_sizes": list(config.hidden_sizes),
+        "mode": mode, **sac_run.run_summary(rows, stopped, env, num_envs, compile_s),
+        "seed": args.seed, "hidden_sizes": list(config.hidden_sizes),
         "grad_updates_per_step": config.grad_updates_per_step,
-        "env_steps_planned": config.num_timesteps, "env_steps": last.get("step", 0),
-        "episodes": last.get("training/episodes"), "stopped_by_time_budget": stopped,
-        "compile_seconds": compile_s, "train_wall_seconds": last.get("wall_seconds"),
-        "steps_per_second": last.get("steps_per_second"),
-        "success_rate_last_100": last.get("training/success_rate"),
+        "env_steps_planned": config.num_timesteps,
         "eval_success_rate_latest": sac_run.last_value(rows, "eval/success_rate"),
     }
     if mode == "curriculum":

@@ -87,14 +87,11 @@ def run_size(size: str, seeds, args, deadline) -> dict:
 
     from mjxassembly.envs import installation_task as task
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
-    from mjxassembly.sac import train
-
-    from reward_versions import FIXED_TOOL, _fixed_hook
 
     gpu = jax.default_backend() == "gpu"
     num_envs = args.num_envs or (256 if gpu else 8)
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
-    hook = _fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=FIXED_TOOL))
+    hook = sac_run.fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL))
     out = Path(args.out)
     results = {}
     compile_s = None
@@ -108,24 +105,8 @@ def run_size(size: str, seeds, args, deadline) -> dict:
         key = jax.random.PRNGKey(seed)
         if compile_s is None:
             compile_s = sac_run.precompile(env, config, hook, key)
-        csv = out / f"{size}_s{seed}.csv"
-        if csv.exists():
-            csv.unlink()
-        rec = sac_run.Recorder(csv, time.perf_counter(), deadline)
-        stopped = False
-        try:
-            train(env, config, progress_fn=rec, key=key, hook=hook)
-        except sac_run.BudgetReached:
-            stopped = True
-        last = rec.rows[-1] if rec.rows else {}
-        results[str(seed)] = {
-            **reach(rec.rows), "device": sac_run.device_name(), "engine": env.physics.engine,
-            "num_envs": num_envs, "env_steps": last.get("step", 0),
-            "episodes": last.get("training/episodes"),
-            "success_rate_last_100": last.get("training/success_rate"),
-            "train_wall_seconds": last.get("wall_seconds"), "compile_seconds": compile_s,
-            "steps_per_second": last.get("steps_per_second"), "stopped_by_time_budget": stopped,
-        }
+        rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv", deadline)
+        results[str(seed)] = {**reach(rows), **sac_run.run_summary(rows, stopped, env, num_envs, compile_s)}
         r = results[str(seed)]
         to30 = ("not reached" if r["episodes_to_30"] is None
                 else f"{r['episodes_to_30']:.0f} episodes / {r['minutes_to_30']:.2f} min")

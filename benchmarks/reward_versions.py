@@ -26,27 +26,7 @@ import json
 import time
 from pathlib import Path
 
-FIXED_TOOL = {"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}
-"""Thesis Sec. 4.1: 'the end-effector of UR5e-1 was set to the location from the hardware
-[0.06, 0.03, 0] and the sucker pointed at the hardware surface perpendicularly'."""
-
-
-def _fixed_hook(vector):
-    """An `EpisodeHook` that starts every episode from one curriculum vector."""
-    import jax
-    import jax.numpy as jnp
-
-    from mjxassembly.sac.train import EpisodeHook
-
-    vec = jnp.asarray(vector)
-
-    class Fixed(EpisodeHook):
-        def reset(self, env, extra, keys):
-            return jax.vmap(env.reset)(keys, jnp.broadcast_to(vec, (keys.shape[0],) + vec.shape))
-
-        eval_reset = reset
-
-    return Fixed()
+import sac_run
 
 
 def run(reward: str, args) -> dict:
@@ -59,7 +39,7 @@ def run(reward: str, args) -> dict:
 
     gpu = jax.default_backend() == "gpu"
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward))
-    vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=FIXED_TOOL)
+    vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
     num_envs = args.num_envs or (256 if gpu else 8)
     config = SACConfig(
         num_envs=num_envs, num_timesteps=args.steps, batch_size=256, hidden_sizes=(400, 300),
@@ -76,9 +56,9 @@ def run(reward: str, args) -> dict:
         csv.unlink()
     sink = report.CSVSink(csv)
     t0 = time.perf_counter()
-    _, metrics = train(env, config, progress_fn=sink, hook=_fixed_hook(vector))
+    _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
     return {
-        "reward": reward, "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
+        "reward": reward, "device": sac_run.device_name(),
         "env_steps": args.steps, "num_envs": num_envs, "seed": args.seed,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),

@@ -1,4 +1,5 @@
-"""Shared pieces of the issue-5 training benchmarks (curriculum_task1.py, network_sizes.py).
+"""Shared pieces of the issue-5 training benchmarks (curriculum_task1.py, network_sizes.py,
+reward_versions.py).
 
 - :func:`installation_sac_config`: ``train.py``'s installation defaults (thesis Sec. 3.5.2:
   400 x 300, tau 0.02, batch 256, 100-step terminal limit; temperature 0.1), with the run
@@ -8,6 +9,11 @@
 - :class:`Recorder`: the ``progress_fn`` of a run: CSV row per chunk with the wall seconds
   since the run began, and a clean stop (:class:`BudgetReached`) before a chunk would end past
   the wall budget.
+- :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
+  :func:`run_summary`: the per-run fields of the result JSONs.
+- :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
+  (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
+  curriculum vector.
 """
 
 from __future__ import annotations
@@ -16,6 +22,11 @@ import math
 import time
 from pathlib import Path
 from typing import Any, Mapping
+
+
+FIXED_TOOL = {"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}
+"""Thesis Sec. 4.1: 'the end-effector of UR5e-1 was set to the location from the hardware
+[0.06, 0.03, 0] and the sucker pointed at the hardware surface perpendicularly'."""
 
 
 class BudgetReached(Exception):
@@ -95,6 +106,54 @@ class Recorder:
         chunk, self._last = now - self._last, now
         if self.deadline is not None and now + chunk > self.deadline:
             raise BudgetReached(f"wall budget reached after env step {step}")
+
+
+def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None):
+    """``sac.train(env, config, key=key, hook=hook)`` logged by a :class:`Recorder` to a fresh
+    ``csv_path`` (an old file is removed), wall seconds counted from this call. Returns
+    ``(rows, stopped)``: the recorder's rows and whether the wall budget ended the run."""
+    from mjxassembly.sac import train
+
+    csv = Path(csv_path)
+    if csv.exists():
+        csv.unlink()
+    rec = Recorder(csv, time.perf_counter(), deadline)
+    try:
+        train(env, config, progress_fn=rec, key=key, hook=hook)
+    except BudgetReached:
+        return rec.rows, True
+    return rec.rows, False
+
+
+def run_summary(rows, stopped: bool, env, num_envs: int, compile_seconds: float) -> dict:
+    """The per-run fields of the result JSONs from :func:`train_recorded`'s ``rows``: device,
+    engine, env steps and episodes reached, last-100-episode success, wall and compile s."""
+    last = rows[-1] if rows else {}
+    return {
+        "device": device_name(), "engine": env.physics.engine, "num_envs": num_envs,
+        "env_steps": last.get("step", 0), "episodes": last.get("training/episodes"),
+        "success_rate_last_100": last.get("training/success_rate"),
+        "train_wall_seconds": last.get("wall_seconds"), "compile_seconds": compile_seconds,
+        "steps_per_second": last.get("steps_per_second"), "stopped_by_time_budget": stopped,
+    }
+
+
+def fixed_hook(vector):
+    """An `EpisodeHook` that starts every episode from one curriculum vector."""
+    import jax
+    import jax.numpy as jnp
+
+    from mjxassembly.sac.train import EpisodeHook
+
+    vec = jnp.asarray(vector)
+
+    class Fixed(EpisodeHook):
+        def reset(self, env, extra, keys):
+            return jax.vmap(env.reset)(keys, jnp.broadcast_to(vec, (keys.shape[0],) + vec.shape))
+
+        eval_reset = reset
+
+    return Fixed()
 
 
 def first_reaching(rows, key: str, threshold: float, min_key: str | None = None, min_value: float = 0.0):
