@@ -35,21 +35,16 @@ def run(reward: str, args) -> dict:
     from mjxassembly import report
     from mjxassembly.envs import installation_task as task
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
-    from mjxassembly.sac import SACConfig, train
+    from mjxassembly.sac import train
 
     gpu = jax.default_backend() == "gpu"
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward))
     vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
     num_envs = args.num_envs or (256 if gpu else 8)
-    config = SACConfig(
-        num_envs=num_envs, num_timesteps=args.steps, batch_size=256, hidden_sizes=(400, 300),
-        learning_rate=3e-4, alpha_learning_rate=3e-4, tau=0.02, buffer_size=args.buffer_size,
-        learning_starts=min(10_000, args.steps // 2),
-        grad_updates_per_step=args.grad_updates or (64 if gpu else 8), episode_length=100,
-        init_alpha=0.1, bootstrap_truncation=False,
-        epochs_per_chunk=max(1, min(1000, args.steps // (50 * num_envs))),
-        eval_interval=max(args.steps // 10, num_envs), seed=args.seed,
-    )
+    # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
+    config = sac_run.installation_sac_config(
+        args.steps, num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        buffer_size=args.buffer_size, reports=50)
     out = Path(args.out)
     csv = out / f"{reward}.csv"
     if csv.exists():
@@ -59,7 +54,7 @@ def run(reward: str, args) -> dict:
     _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
     return {
         "reward": reward, "device": sac_run.device_name(),
-        "env_steps": args.steps, "num_envs": num_envs, "seed": args.seed,
+        "env_steps": config.num_timesteps, "num_envs": num_envs, "seed": args.seed,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),
         "eval_success_rate": metrics.get("eval/success_rate"),
@@ -96,7 +91,8 @@ def plot(out: Path) -> Path:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rewards", nargs="+", choices=("r1", "r2", "r3"), default=["r1", "r2", "r3"])
-    p.add_argument("--steps", type=int, default=1_000_000, help="env steps per reward version")
+    p.add_argument("--steps", type=int, default=1_000_000,
+                   help="env steps per reward version (rounded up to whole chunks)")
     p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
     p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (64 GPU / 8 CPU)")
     p.add_argument("--buffer-size", type=int, default=1_000_000)
