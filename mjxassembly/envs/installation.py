@@ -845,6 +845,8 @@ class InstallationEnv(Env):
         their configurations with those observables.
         """
         n = jax.tree.leaves(draws_data)[0].shape[0]
+        # Only these observables of a draw's substep are kept (not its whole engine data).
+        fields = ("site_xpos", "site_xmat", "sensordata", "contacts", "diverged")
 
         def body(i, carry):
             run, seen, contacts = carry
@@ -852,15 +854,13 @@ class InstallationEnv(Env):
             k = jnp.minimum(i, n - 1)
             x = _select(is_draw, jax.tree.map(lambda a: a[k], draws_data), run)
             y = self.physics.step(x, jnp.where(is_draw, draws_data.ctrl[k], ctrl), 1)
-            seen = jax.tree.map(lambda a, b: jnp.where(is_draw, a.at[k].set(b), a), seen, y)
+            seen = {f: jnp.where(is_draw, seen[f].at[k].set(getattr(y, f)), seen[f]) for f in fields}
             return _select(is_draw, run, y), seen, contacts | (y.contacts & ~is_draw)
 
+        seen0 = {f: getattr(draws_data, f) for f in fields}
         run, seen, contacts = jax.lax.fori_loop(
-            0, self.config.substeps + n, body, (data, draws_data, jnp.zeros_like(data.contacts)))
-        checked = draws_data.replace(site_xpos=seen.site_xpos, site_xmat=seen.site_xmat,
-                                     sensordata=seen.sensordata, contacts=seen.contacts,
-                                     diverged=seen.diverged)
-        return run.replace(contacts=contacts), checked
+            0, self.config.substeps + n, body, (data, seen0, jnp.zeros_like(data.contacts)))
+        return run.replace(contacts=contacts), draws_data.replace(**seen)
 
     def _settle_draws(self, draws, decided, ok, draws_data, key, curriculum):
         """Draws after their check: ``(first valid Start, rejections before it (all rejections
