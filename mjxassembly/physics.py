@@ -794,14 +794,16 @@ class _CEngine:
           contacts: ``[n, G, G]`` bool, all False, written in place.
         """
         m, d, member = self._m, self._collide, self._member
-        q0, a, nmocap = self._slices_in["qpos"], self._in_a, m.nmocap
+        (q0, q1), (p0, p1), (r0, r1) = (
+            self._slices_in[f] for f in ("qpos", "mocap_pos", "mocap_quat")
+        )
         envs, pairs, env = [], [], -1
         for e, k in hits:
             if e != env:
                 env = e
-                d.mocap_pos[:] = packed[e, a : a + 3 * nmocap].reshape(nmocap, 3)
-                d.mocap_quat[:] = packed[e, a + 3 * nmocap :].reshape(nmocap, 4)
-            d.qpos[:] = packed[e, q0[0] : q0[1]] if k == 0 else qrec[e, k - 1]
+                d.mocap_pos[:] = packed[e, p0:p1].reshape(m.nmocap, 3)
+                d.mocap_quat[:] = packed[e, r0:r1].reshape(m.nmocap, 4)
+            d.qpos[:] = packed[e, q0:q1] if k == 0 else qrec[e, k - 1]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
             con = d.contact
