@@ -191,8 +191,9 @@ def test_c_engine_matches_plain_mujoco_loop(models, rollouts):
         np.testing.assert_allclose(s1.qvel[b], d.qvel, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(s1.sensordata[b], d.sensordata, rtol=1e-6, atol=1e-5)
         np.testing.assert_allclose(s1.time[b], SUBSTEPS * 0.002, rtol=1e-6)
-        # site poses (the engine derives them from the body poses on the JAX side): those of
-        # the last substep's forward pass, to float32 rounding (|x| <= ~1 m, so 1e-6)
+        # site poses (MuJoCo's on the CPU backend; from the body poses on the JAX side on an
+        # accelerator, see the next test): those of the last substep's forward pass, to float32
+        # rounding (|x| <= ~1 m, so 1e-6)
         np.testing.assert_allclose(s1.site_xpos[b], d.site_xpos, rtol=0, atol=1e-6)
         np.testing.assert_allclose(s1.site_xmat[b].reshape(-1, 9), d.site_xmat, rtol=0, atol=1e-6)
 
