@@ -14,6 +14,10 @@ Rows, per scene and model variant:
   where the ``c`` engine is the default) and/or ``default`` (JAX's default device: on a GPU
   host the state then lives on the GPU and every call adds device-host copies); on a
   CPU-only host the two are the same and one row is timed. The row's ``device`` says which.
+  ``--c-device-sites on|off`` forces the engine's site-pose path (``auto``: site poses from
+  the body poses on the JAX side only where JAX places arrays on an accelerator, else
+  MuJoCo's site arrays through the callback), so the ``cpu`` and ``default`` rows can be
+  compared on the same path; the row's ``device_sites`` says which was asked.
 * ``mujoco.batch``: ``mujoco.batch.Batch.step`` (MuJoCo's own C++ thread pool, no Python per
   env): the ceiling a host-side engine can reach on these cores, for comparison.
 * ``mjx``: ``jit(lax.scan(vmap(model.step)))`` at each batch size; compile time (lower +
@@ -296,11 +300,15 @@ def run(args, emit: Callable[[dict], None]) -> None:
                             groups = scene.contact_groups if engine == "c" else None
                             model = physics.make_model(m, engine="c", contact_groups=groups,
                                                        nthread=ncores)
+                            if args.c_device_sites != "auto":
+                                model._impl.device_sites = args.c_device_sites == "on"
                             device = jax.devices("cpu")[0] if where == "cpu" else None
                             res = bench_interface(model, batch, args.steps, args.substeps, device,
                                                   clock)
                         res["threads"] = ncores
                         res["device"] = where
+                        if engine != "mujoco.batch":
+                            res["device_sites"] = args.c_device_sites
                         if r1:
                             res["efficiency"] = res["rate"] / (ncores * r1)
                         emit({**base, "engine": engine, **res})
@@ -339,6 +347,10 @@ def main(argv=None) -> None:
     p.add_argument("--c-devices", nargs="+", default=["cpu", "default"],
                    choices=["cpu", "default"],
                    help="where the c rows' jitted scan runs (see above)")
+    p.add_argument("--c-device-sites", choices=["auto", "on", "off"], default="auto",
+                   help="c rows: site poses from the body poses on the JAX side (on) or "
+                        "MuJoCo's site arrays through the callback (off); auto: the engine's "
+                        "default, on only where JAX places arrays on an accelerator")
     p.add_argument("--steps", type=int, default=100, help="calls per timed scan")
     p.add_argument("--substeps", type=int, default=10, help="physics steps per call")
     p.add_argument("--variants", nargs="+", default=["base"],
