@@ -209,7 +209,8 @@ class InstallationConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
         for name in ("max_linear_speed", "max_angular_speed", "max_joint_speed", "success_distance",
-                     "crash_speed", "ur2_speed", "ik_position_tolerance", "ik_rotation_tolerance"):
+                     "crash_speed", "ur2_speed", "ik_position_tolerance", "ik_rotation_tolerance",
+                     "relative_scale"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
@@ -217,9 +218,6 @@ class InstallationConfig:
             raise ValueError(f"fuse_draw_check must be None or a bool, got {self.fuse_draw_check!r}")
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
-        if not (isinstance(self.relative_scale, (int, float)) and math.isfinite(self.relative_scale)
-                and self.relative_scale > 0):
-            raise ValueError(f"relative_scale must be a positive number (m), got {self.relative_scale!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -942,7 +940,7 @@ class InstallationEnv(Env):
             come back.
         """
         geo = self._geo
-        rows = np.asarray(obs, np.float64).reshape(np.shape(obs)[:-1] + (39, 6))
+        rows = np.asarray(obs, np.float64).reshape(np.shape(obs)[:-1] + (OBS_ROWS, 6))
         scale = np.array([math.pi, math.pi / 2, math.pi])
         rot = np.asarray(jax.vmap(spatial.euler_xyz_to_mat)(
             jnp.asarray((rows[..., 3:] * scale).reshape(-1, 3))), np.float64).reshape(rows.shape[:-1] + (3, 3))
@@ -953,7 +951,7 @@ class InstallationEnv(Env):
         else:
             pos[..., 1:, :] = np.arctanh(np.clip(rows[..., 1:, :3], -1 + 1e-7, 1 - 1e-7)) * self.config.relative_scale
             rot[..., 0, :, :] = _HALF_TURN_X @ rot[..., 0, :, :]
-            rot[..., 10:, :, :] = rot[..., 10:, :, :] @ _HALF_TURN_X
+            rot[..., -N_CONNECTORS:, :, :] = rot[..., -N_CONNECTORS:, :, :] @ _HALF_TURN_X
         return pos, rot
 
     # --- reset -----------------------------------------------------------------------------
