@@ -128,6 +128,24 @@ def test_observation_decodes_to_the_physics_state(env, fns):
     assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
 
 
+
+def test_thesis_observation_decodes_like_the_task_one(env, fns):
+    # The same physics state and shuffle key observed with the "thesis" encoding (Eq. 3-5 as
+    # printed) decodes to the same poses as the default "task" encoding, so both branches of
+    # observe/decode_observation invert each other (checked below: no position of this state
+    # reaches the thesis encoding's [-1, 1] clip, which would not decode back).
+    thesis = InstallationEnv(InstallationConfig(engine="c", observation="thesis"), mj_model=env.mj_model)
+    reset, _ = fns
+    state = reset(_keys(1), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    keys = _keys(5)
+    obs_task = jax.jit(jax.vmap(env.observe))(state.data, state.task.episode, keys)
+    obs_thesis = jax.jit(jax.vmap(thesis.observe))(state.data, state.task.episode, keys)
+    assert np.all(np.abs(np.asarray(obs_thesis).reshape(B, 39, 6)[..., :3]) < 1.0)  # nothing clipped
+    pos_a, rot_a = env.decode_observation(np.asarray(obs_task))
+    pos_b, rot_b = thesis.decode_observation(np.asarray(obs_thesis))
+    np.testing.assert_allclose(pos_b, pos_a, atol=1e-4)
+    np.testing.assert_allclose(rot_b, rot_a, atol=1e-4)
+
 def test_bad_inputs_raise(env):
     with pytest.raises(ValueError, match="curriculum must have shape"):
         env.reset(jax.random.PRNGKey(0), jnp.zeros(10))
