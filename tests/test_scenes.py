@@ -456,5 +456,6 @@ def test_default_curriculum_initial_states_are_found_for_each_hardware(installat
     candidates = jax.vmap(installation_env._candidate, (0, None))
     starts, valid = candidates(jax.random.split(jax.random.PRNGKey(0), n), jnp.asarray(vec))
     assert np.all(np.asarray(starts.episode.hardware) == window.HARDWARE.index(hardware))
-    # Fewer than half of the draws rejected (measured: 0 of 64 per hardware).
-    assert np.asarray(valid).sum() > n // 2, np.asarray(valid)
+    # At most one of the 8 draws rejected (measured: 0 of 64 per hardware; at a true
+    # rejection rate of 2 %, two or more in 8 happen 1 % of the time).
+    assert np.asarray(valid).sum() >= n - 1, np.asarray(valid)
