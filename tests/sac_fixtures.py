@@ -85,19 +85,29 @@ class SelfResettingEnv(Env):
     """Counts steps 1, 2, 3 and starts over by itself (``auto_reset = True``), like the
     installation env: after the time-limit step the returned ``obs`` is the new episode's
     ``[0]`` while ``info["next_obs"]`` holds the true successor ``[3]``;
-    ``info["truncation"]`` is 1 there."""
+    ``info["truncation"]`` is 1 there. With ``with_valid`` it also reports ``info["valid"]``
+    (it repairs its own broken transitions, as the installation env does).
+    ``reset_traces`` counts how often ``reset`` was traced or run."""
 
     auto_reset = True
     observation_size = 1
     action_size = 1
     backend = "jax"
 
-    def __init__(self, with_next_obs=True):
+    def __init__(self, with_next_obs=True, with_valid=False):
         self.with_next_obs = with_next_obs
+        self.with_valid = with_valid
+        self.reset_traces = 0
+
+    def _info(self, info):
+        if self.with_valid:
+            info["valid"] = jnp.ones(())
+        return info
 
     def reset(self, rng: jax.Array) -> State:
+        self.reset_traces += 1
         zero = jnp.zeros(())
-        info = {"truncation": zero}
+        info = self._info({"truncation": zero})
         if self.with_next_obs:
             info["next_obs"] = jnp.zeros(1)
         return State(pipeline_state=zero, obs=jnp.zeros(1), reward=zero, done=zero, metrics={},
@@ -106,7 +116,7 @@ class SelfResettingEnv(Env):
     def step(self, state: State, action: jax.Array) -> State:
         t = state.pipeline_state + 1.0
         done = (t >= 3).astype(jnp.float32)
-        info = {"truncation": done}
+        info = self._info({"truncation": done})
         if self.with_next_obs:
             info["next_obs"] = t[None]
         t_new = jnp.where(done > 0, 0.0, t)

@@ -332,6 +332,25 @@ def test_self_resetting_env_transitions(with_next_obs):
     assert int(state.episodes) == 2
 
 
+@pytest.mark.parametrize("with_valid", [True, False])
+def test_epoch_resets_a_self_resetting_env_only_without_valid_flags(with_valid):
+    # A self-resetting env that flags its repaired transitions (info["valid"]) gets no reset
+    # from the trainer, so its reset is not compiled into the epoch; without the flag the
+    # trainer keeps its fallback reset of non-finite states, which traces env.reset there.
+    config = SACConfig(
+        num_envs=1, num_timesteps=100, batch_size=4, hidden_sizes=(4,), buffer_size=100,
+        learning_starts=50, epochs_per_chunk=6, episode_length=1000,
+    )
+    env = SelfResettingEnv(with_valid=with_valid)
+    trainer = get_trainer(env, config)
+    state = trainer.init(jax.random.PRNGKey(0))
+    after_init = env.reset_traces
+    state, _ = trainer.run_chunk(state, 6)
+    assert (env.reset_traces > after_init) == (not with_valid)
+    # same transitions either way
+    np.testing.assert_array_equal(np.asarray(state.buffer.data.obs[:6, 0]), [0, 1, 2, 0, 1, 2])
+
+
 def test_time_limit_is_terminal_without_truncation_bootstrap():
     # bootstrap_truncation=False: the time-limit end (every third step) is terminal, discount
     # 0, and the row stays in the critic loss (its successor is not used), even without
