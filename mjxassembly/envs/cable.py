@@ -486,7 +486,8 @@ def _start_state(executor: CableExecutor, config: CableConfig):
     T1: the arm at the taught T1 start (IK from the Panda's home pose), the cable straight
     from the connector through the TCP and then along +y (`_thread_cable`), the press pad at
     its upper stop, left to settle for `settle_time`. T2: that state after the taught T1 path,
-    run on the host with the same timing and IK as `CableExecutor.plan`, settled again.
+    run on the host at `CableExecutor.plan`'s timing (the same polyline samples) with the
+    float64 host IK `_host_ik` warm-started at each sample, settled again.
     """
     m = executor.mj_model
     data, kin = mujoco.MjData(m), mujoco.MjData(m)
