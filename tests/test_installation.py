@@ -164,9 +164,11 @@ def test_bad_inputs_raise(env):
 
 
 def test_success_by_touching_slowly(env, fns):
-    # Ramp with tool_x = 0: the cup is at the room-side face, its centre 14 mm above the face
-    # centre (cup clearance), i.e. 14 mm from the middle face connector < 15 mm -> success at
-    # the first step, with zero action (no crash: the tool does not move).
+    # Ramp with tool_x = 0: the cup is at the room-side face, its centre 17 mm above the face
+    # centre (cup radius + the 5 mm side_cup_margin above the sill, the face 16 mm high), i.e.
+    # 9 mm above the top face, whose room-side connector row lies 5.5 mm in from the edge
+    # (3 rows over 22 mm): sqrt(9^2 + 5.5^2) = 10.5 mm < 15 mm -> success at the first step,
+    # with zero action (no crash: the tool does not move).
     reset, step = fns
     state = reset(_keys(), _curricula(ramp={"tool_x": 0.0}))
     (nxt,) = _run(step, state, np.zeros(6), 1)

@@ -197,6 +197,16 @@ class InstallationConfig:
     """Reset IK orientation tolerance (rad)."""
     table_height: float = 0.0
     """z of the table/clamp plane (m); the lower bound of the reach box of Eq. (3-5)."""
+    side_cup_margin: float = 0.005
+    """Gap (m) between the suction cup and the surface a side-approached hardware (the ramp)
+    is mounted on, at that hardware's reference point (see ``_hardware_frame``): the
+    curricula's offsets are measured from there, so Task 1's first stage starts the cup this
+    far above the sill. Measured on that stage (64 starts, C engine), a straight move along
+    the cup axis at half speed with Gaussian noise (std 0.1 per action component) reached the
+    ramp in 46 of 64 episodes at a 2 mm gap (the other 18 hit the sill) and in 64 of 64 at
+    5 mm; with std 0.3, 22 and 44 of 64. Without noise both reach it in all 64. A learner's
+    exploration noise is of that size, so at 2 mm even its best policy fails a third of its
+    training episodes."""
 
     def __post_init__(self):
         if self.reward not in REWARDS:
@@ -210,7 +220,7 @@ class InstallationConfig:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
         for name in ("max_linear_speed", "max_angular_speed", "max_joint_speed", "success_distance",
                      "crash_speed", "ur2_speed", "ik_position_tolerance", "ik_rotation_tolerance",
-                     "relative_scale"):
+                     "relative_scale", "side_cup_margin"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
@@ -402,10 +412,11 @@ def _hardware_frame(connector_pos, connector_axis, approach_axis, cup_clearance)
     the connectors whose normal is within 25 deg of that axis and that lie within 1 mm of the
     farthest one along it (the ramp's room-side face, the hinge track's rail top, the
     operator's gear-housing top). For a side approach (X) the point is raised along Y until a
-    cup of radius ``cup_clearance`` held at it clears the face the hardware is mounted on
-    (body z = 0): the ramp's side face is 16 mm high, the cup 40 mm wide, so its centre sits
-    14 mm above the face centre, still within the 15 mm connector tolerance of the face's
-    connectors.
+    cup held at it clears the face the hardware is mounted on (body z = 0) by
+    ``cup_clearance`` (cup radius + :attr:`InstallationConfig.side_cup_margin`): the ramp's
+    side face is 16 mm high, the cup 40 mm wide, so at the default 5 mm margin its centre
+    sits 17 mm above the face centre and 9 mm above the top face, within the 15 mm connector
+    tolerance of the top face's room-side row once the cup reaches the side face.
     """
     frame = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]).T  # columns X, Y, Z
     axis = frame[:, approach_axis]
@@ -420,7 +431,7 @@ def _hardware_frame(connector_pos, connector_axis, approach_axis, cup_clearance)
     return point, frame
 
 
-def _geometry(mj_model, chain1, chain2, storage, table_height) -> _Geometry:
+def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _Geometry:
     m = mj_model
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -447,7 +458,7 @@ def _geometry(mj_model, chain1, chain2, storage, table_height) -> _Geometry:
     cup = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ur1_cup")
     if cup < 0:
         raise ValueError("the installation scene has no geom 'ur1_cup'")
-    cup_clearance = float(m.geom_size[cup, 0]) + 0.002  # cup radius + 2 mm
+    cup_clearance = float(m.geom_size[cup, 0]) + cup_margin
     conn_local, screw_local, screw_axis, approach, frames = [], [], [], [], []
     for k, b in enumerate(hw_bodies):
         pos, rot = d.xpos[b], d.xmat[b].reshape(3, 3)
@@ -562,7 +573,8 @@ class InstallationEnv(Env):
         self.physics = physics.make_model(mj_model, engine=cfg.engine, contact_groups=_contact_groups(mj_model))
         self.chain1 = kinematics.Chain.from_model(mj_model, "ur1_tool", tuple(f"ur1_{j}" for j in ARM_JOINTS))
         self.chain2 = kinematics.Chain.from_model(mj_model, "ur2_tip", tuple(f"ur2_{j}" for j in ARM_JOINTS))
-        self._geo = _geometry(mj_model, self.chain1, self.chain2, storage_poses, cfg.table_height)
+        self._geo = _geometry(mj_model, self.chain1, self.chain2, storage_poses, cfg.table_height,
+                              cfg.side_cup_margin)
         self.dt = cfg.substeps * float(mj_model.opt.timestep)
         self._ik_step = kinematics.IKConfig(max_joint_speed=cfg.max_joint_speed, dt=self.dt)
         self._ik_solve = kinematics.SolveConfig(
