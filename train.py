@@ -24,29 +24,11 @@ from pathlib import Path
 import jax
 
 from mjxassembly import report, sharding
-from mjxassembly.sac import SACConfig, train
+from mjxassembly.sac import SACConfig, presets, train
 from mjxassembly.sac.train import SPLIT_FIELDS
 
-# Per-env defaults for flags left unset. Installation: the thesis's SAC settings (Sec. 3.5.2)
-# with many envs on a GPU; its 100-step limit is terminal (the thesis' done at ep_max; R2/R3
-# count the steps left, Eq. 3-12), and the temperature starts at 0.1: at alpha = 1 the soft
-# objective's per-step entropy term (-alpha log pi, about -6 alpha at the target entropy -6)
-# outweighs r_t <= 2, so ending an episode early by a crash pays. Pendulum: RL Zoo's tuned
-# Pendulum-v1 settings.
-_DEFAULTS = {
-    "installation": dict(
-        steps=1_000_000, hidden=(400, 300), lr=3e-4, tau=0.02, batch_size=256,
-        buffer_size=1_000_000, learning_starts=10_000, episode_length=100,
-        num_envs={"gpu": 256, "cpu": 8}, grad_updates={"gpu": 64, "cpu": 8},
-        init_alpha=0.1, bootstrap_truncation=False,
-    ),
-    "pendulum": dict(
-        steps=20_000, hidden=(256, 256), lr=1e-3, tau=0.005, batch_size=256,
-        buffer_size=1_000_000, learning_starts=100, episode_length=200,
-        num_envs={"gpu": 1, "cpu": 1}, grad_updates={"gpu": 1, "cpu": 1},
-        init_alpha=1.0, bootstrap_truncation=True,
-    ),
-}
+# Per-env defaults for flags left unset: mjxassembly.sac.presets (shared with benchmarks/).
+_DEFAULTS = presets.PRESETS
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -62,7 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
     p.add_argument("--num-envs", type=int, help="parallel envs (installation: 256 GPU / 8 CPU)")
-    p.add_argument("--grad-updates", type=int, help="gradient steps per env step of all envs")
+    p.add_argument("--grad-updates", type=int,
+                   help="gradient steps per epoch (one env step of all envs; installation: 256 GPU / 8 CPU)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hidden", type=int, nargs="+", help="hidden layer sizes (thesis: 400 300)")
     p.add_argument("--lr", type=float, help="initial learning rate")

@@ -164,7 +164,7 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
-    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (64 GPU / 8 CPU)")
+    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
     p.add_argument("--buffer-size", type=int, default=1_000_000)
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
     p.add_argument("--seed", type=int, default=0)

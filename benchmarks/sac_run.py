@@ -42,8 +42,9 @@ def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400
     split into. The epochs are rounded up to a multiple of the chunk, so the run may be up to
     one chunk (``<= steps / reports``) longer than ``steps``.
     """
-    from mjxassembly.sac import SACConfig
+    from mjxassembly.sac import SACConfig, presets
 
+    d = presets.INSTALLATION
     if steps < 2 or num_envs < 1 or reports < 1:
         raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1; got {steps}, {num_envs}, {reports}")
     epochs = -(-steps // num_envs)
@@ -51,11 +52,12 @@ def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400
     epochs = -(-epochs // chunk) * chunk
     total = epochs * num_envs
     return SACConfig(
-        num_envs=num_envs, num_timesteps=total, batch_size=256, hidden_sizes=tuple(hidden),
-        learning_rate=3e-4, alpha_learning_rate=3e-4, tau=0.02, buffer_size=buffer_size,
-        learning_starts=min(10_000, total // 2),
-        grad_updates_per_step=grad_updates or (64 if gpu else 8), episode_length=100,
-        init_alpha=0.1, bootstrap_truncation=False, epochs_per_chunk=chunk,
+        num_envs=num_envs, num_timesteps=total, batch_size=d["batch_size"], hidden_sizes=tuple(hidden),
+        learning_rate=d["lr"], alpha_learning_rate=d["lr"], tau=d["tau"], buffer_size=buffer_size,
+        learning_starts=min(d["learning_starts"], total // 2),
+        grad_updates_per_step=grad_updates or d["grad_updates"]["gpu" if gpu else "cpu"],
+        episode_length=d["episode_length"], init_alpha=d["init_alpha"],
+        bootstrap_truncation=d["bootstrap_truncation"], epochs_per_chunk=chunk,
         eval_interval=max(total // 10, num_envs), seed=seed,
     )
 

@@ -32,7 +32,8 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     assert c.epochs_per_chunk == 39
     assert c.num_timesteps == 3939 * 256 == 1_008_384
     assert c.num_epochs % c.epochs_per_chunk == 0
-    assert (c.hidden_sizes, c.grad_updates_per_step, c.learning_starts) == ((400, 300), 64, 10_000)
+    # train.py's GPU defaults (mjxassembly.sac.presets): one gradient step per env step
+    assert (c.hidden_sizes, c.grad_updates_per_step, c.learning_starts) == ((400, 300), 256, 10_000)
     # 400 steps / 4 envs = 100 epochs, chunk 1: no rounding; learning_starts = 400 // 2.
     q = sac_run.installation_sac_config(400, 4, gpu=False, hidden=(64, 64))
     assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 8)
