@@ -121,7 +121,6 @@ def run_ours(env, episode_length, args) -> dict:
         num_eval_envs=args.eval_envs,
         obs_dtype=args.obs_dtype,
         seed=args.seed,
-        branch_free={"auto": None, "on": True, "off": False}[args.branch_free],
     )
     curve, clock = [], []
 
@@ -224,8 +223,6 @@ def main(argv=None):
     p.add_argument("--eval-envs", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
-    p.add_argument("--branch-free", choices=("auto", "on", "off"), default="auto",
-                   help="our SACConfig.branch_free (auto: on for accelerators, off on CPU)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     args = p.parse_args(argv)

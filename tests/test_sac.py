@@ -351,36 +351,6 @@ def test_epoch_resets_a_self_resetting_env_only_without_valid_flags(with_valid):
     np.testing.assert_array_equal(np.asarray(state.buffer.data.obs[:6, 0]), [0, 1, 2, 0, 1, 2])
 
 
-
-def test_branch_free_epoch_equals_the_branching_one():
-    # SACConfig.branch_free swaps the epoch's two lax.conds (gradient steps only after
-    # learning_starts; the trainer's reset only when an episode ended) for compute-and-select.
-    # Same run either way: 60 epochs of 2 pendulum envs with a 20-step time limit cross
-    # learning_starts (100 transitions, reached by epoch 50's insert, which updates in that
-    # same epoch: epochs 50..60 = 11 updating epochs) and the limit three times (6 episodes),
-    # so both branches of both conds are taken.
-    config = pendulum_config(num_envs=2, num_timesteps=400, learning_starts=100, episode_length=20,
-                             epochs_per_chunk=60, hidden_sizes=(8, 8), batch_size=16)
-    finals = []
-    for branch_free in (False, True):
-        trainer = get_trainer(PENDULUM, dataclasses.replace(config, branch_free=branch_free))
-        assert trainer.branch_free is branch_free
-        state, metrics = trainer.run_chunk(trainer.init(jax.random.PRNGKey(3)), 60)
-        assert int(state.grad_steps) == 11 * config.grad_updates_per_step
-        assert int(state.episodes) == 6
-        finals.append((state, metrics))
-    # Equal up to float rounding: XLA fuses the two programs differently (measured: 2e-8
-    # absolute on parameters of size 0.1 after 151 updates; chaotic pendulum states seeded by
-    # such differences then drift apart, hence the short run); a gradient step taken or skipped
-    # differently, or a wrong reset, moves them by orders of magnitude more.
-    (a, ma), (b, mb) = finals
-    for x, y in zip(jax.tree.leaves(a) + list(ma.values()), jax.tree.leaves(b) + list(mb.values())):
-        x, y = np.asarray(x), np.asarray(y)
-        if np.issubdtype(x.dtype, np.floating):
-            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-        else:
-            np.testing.assert_array_equal(x, y)
-
 def test_time_limit_is_terminal_without_truncation_bootstrap():
     # bootstrap_truncation=False: the time-limit end (every third step) is terminal, discount
     # 0, and the row stays in the critic loss (its successor is not used), even without

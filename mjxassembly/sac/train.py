@@ -109,16 +109,6 @@ class SACConfig:
             (0: only at the end).
         max_checkpoints: checkpoints kept on disk.
         seed: seed of the run's PRNG key (when ``train`` gets no key).
-        branch_free: how an epoch skips the work it does not need: the gradient steps before
-            ``learning_starts`` and the trainer's reset of an env that does not reset itself
-            when no episode ended. False: ``lax.cond``, which on a GPU copies the predicate to
-            the host and waits for it, draining the device queue once per branch and epoch
-            (the host cannot launch ahead; measured with small networks, where an epoch is a
-            few hundred microseconds of kernel launches). True: compute both and select
-            (``jnp.where``), no host round trip, at the price of the gradient steps of the
-            random phase and of a reset per epoch. The same run either way, up to float
-            rounding (the two programs fuse differently). None (default):
-            True on accelerators, False on CPU, where a branch costs nothing.
     """
 
     num_envs: int = 1
@@ -148,7 +138,6 @@ class SACConfig:
     checkpoint_interval: int = 0
     max_checkpoints: int = 3
     seed: int = 0
-    branch_free: bool | None = None
 
     def __post_init__(self):
         for name in ("hidden_sizes", "log_std_bounds", "lr_thresholds", "lr_factors"):
@@ -202,8 +191,6 @@ class SACConfig:
             fail(f"obs_dtype must be one of {replay.OBS_DTYPES}, got {self.obs_dtype!r}")
         if len(self.log_std_bounds) != 2 or not self.log_std_bounds[0] < self.log_std_bounds[1]:
             fail(f"log_std_bounds must be (min, max) with min < max, got {self.log_std_bounds}")
-        if self.branch_free not in (None, True, False):
-            fail(f"branch_free must be None, True or False, got {self.branch_free!r}")
         if len(self.lr_thresholds) != len(self.lr_factors):
             fail(
                 f"lr_thresholds {self.lr_thresholds} and lr_factors {self.lr_factors} must have "
@@ -447,8 +434,6 @@ class Trainer:
         self.config = config
         self.hook = hook if hook is not None else EpisodeHook()
         self.self_resetting = resets_itself(env)
-        platform = self.mesh.devices.flat[0].platform
-        self.branch_free = platform != "cpu" if config.branch_free is None else config.branch_free
         self.networks: SACNetworks = make_networks(
             obs_size, env.action_size, config.hidden_sizes, config.log_std_bounds
         )
@@ -578,8 +563,6 @@ class Trainer:
             fresh = self.hook.reset(self.env, extra, jax.random.split(key, mask.shape[0]))
             return _select(mask, fresh, env_state)
 
-        if self.branch_free:  # select (SACConfig.branch_free): no host round trip
-            return reset(None)
         return jax.lax.cond(jnp.any(mask), reset, lambda _: env_state, None)
 
     def _epoch(self, s: TrainingState, _) -> tuple[TrainingState, dict]:
@@ -681,13 +664,7 @@ class Trainer:
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
             return carry, zeros, jnp.ones((), bool)
 
-        if self.branch_free:  # SACConfig.branch_free: run them, keep the old carry if not due
-            new_carry, new_metrics, new_finite = updates(carry)
-            carry = _select(do_update, new_carry, carry)
-            update_metrics = _select(do_update, new_metrics, no_updates(carry)[1])
-            finite = new_finite | ~do_update
-        else:
-            carry, update_metrics, finite = jax.lax.cond(do_update, updates, no_updates, carry)
+        carry, update_metrics, finite = jax.lax.cond(do_update, updates, no_updates, carry)
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
 
         new = TrainingState(
