@@ -27,10 +27,6 @@ from mjxassembly import report, sharding
 from mjxassembly.sac import SACConfig, presets, train
 from mjxassembly.sac.train import SPLIT_FIELDS
 
-# Per-env defaults for flags left unset: mjxassembly.sac.presets (shared with benchmarks/).
-_DEFAULTS = presets.PRESETS
-
-
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -86,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sac_config(args, env_name: str, device: str) -> SACConfig:
-    d = _DEFAULTS[env_name]
+    d = presets.PRESETS[env_name]  # defaults for flags left unset (shared with benchmarks/)
     pick = lambda value, default: default if value is None else value  # noqa: E731
     num_envs = pick(args.num_envs, d["num_envs"][device])
     steps = pick(args.steps, d["steps"])

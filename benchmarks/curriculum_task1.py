@@ -66,10 +66,10 @@ def run(mode: str, args, t_script: float) -> dict:
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
     gpu = jax.default_backend() == "gpu"
-    num_envs = args.num_envs or (256 if gpu else 8)
     config = sac_run.installation_sac_config(
-        args.steps, num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size)
+    num_envs = config.num_envs
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
     task1 = cgrls.load("task1")
     if mode == "curriculum":
@@ -163,10 +163,7 @@ def main(argv=None) -> int:
     p.add_argument("--time-budget", type=float,
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
-    p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
-    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
-    p.add_argument("--buffer-size", type=int, default=1_000_000)
-    p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+    sac_run.add_training_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")

@@ -89,7 +89,6 @@ def run_size(size: str, seeds, args, deadline) -> dict:
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
     gpu = jax.default_backend() == "gpu"
-    num_envs = args.num_envs or (256 if gpu else 8)
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
     hook = sac_run.fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL))
     out = Path(args.out)
@@ -100,13 +99,13 @@ def run_size(size: str, seeds, args, deadline) -> dict:
             print(f"{size} seed {seed}: not run (time budget)")
             continue
         config = sac_run.installation_sac_config(
-            args.steps, num_envs, gpu, hidden=parse_size(size), seed=seed,
+            args.steps, args.num_envs, gpu, hidden=parse_size(size), seed=seed,
             grad_updates=args.grad_updates, buffer_size=args.buffer_size)
         key = jax.random.PRNGKey(seed)
         if compile_s is None:
             compile_s = sac_run.precompile(env, config, hook, key)
         rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv", deadline)
-        results[str(seed)] = {**reach(rows), **sac_run.run_summary(rows, stopped, env, num_envs, compile_s)}
+        results[str(seed)] = {**reach(rows), **sac_run.run_summary(rows, stopped, env, config.num_envs, compile_s)}
         r = results[str(seed)]
         to30 = ("not reached" if r["episodes_to_30"] is None
                 else f"{r['episodes_to_30']:.0f} episodes / {r['minutes_to_30']:.2f} min")
@@ -166,10 +165,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=500_000, help="env steps per run (rounded up to whole chunks)")
     p.add_argument("--time-budget", type=float,
                    help="wall seconds from the script's start (compile included) for all runs")
-    p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
-    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
-    p.add_argument("--buffer-size", type=int, default=1_000_000)
-    p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+    sac_run.add_training_arguments(p)
     p.add_argument("--out", default="runs/network_sizes", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from results.json and the CSVs")
     p.add_argument("--quick", action="store_true",

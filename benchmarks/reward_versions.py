@@ -40,10 +40,9 @@ def run(reward: str, args) -> dict:
     gpu = jax.default_backend() == "gpu"
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward))
     vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
-    num_envs = args.num_envs or (256 if gpu else 8)
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
-        args.steps, num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size, reports=50)
     out = Path(args.out)
     csv = out / f"{reward}.csv"
@@ -54,7 +53,7 @@ def run(reward: str, args) -> dict:
     _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
     return {
         "reward": reward, "device": sac_run.device_name(),
-        "env_steps": config.num_timesteps, "num_envs": num_envs, "seed": args.seed,
+        "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": args.seed,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),
         "eval_success_rate": metrics.get("eval/success_rate"),
@@ -93,10 +92,7 @@ def main(argv=None) -> int:
     p.add_argument("--rewards", nargs="+", choices=("r1", "r2", "r3"), default=["r1", "r2", "r3"])
     p.add_argument("--steps", type=int, default=1_000_000,
                    help="env steps per reward version (rounded up to whole chunks)")
-    p.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
-    p.add_argument("--grad-updates", type=int, help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
-    p.add_argument("--buffer-size", type=int, default=1_000_000)
-    p.add_argument("--engine", choices=("mjx", "c"))
+    sac_run.add_training_arguments(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/reward_versions", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")

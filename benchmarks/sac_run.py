@@ -11,6 +11,8 @@ reward_versions.py).
   the wall budget.
 - :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
   :func:`run_summary`: the per-run fields of the result JSONs.
+- :func:`add_training_arguments`: the flags the three scripts share (env count, gradient
+  steps, buffer, engine).
 - :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
   (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
   curriculum vector.
@@ -33,11 +35,22 @@ class BudgetReached(Exception):
     """Raised by :class:`Recorder` after the last chunk that fits the wall budget."""
 
 
-def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400, 300), seed: int = 0,
-                            grad_updates: int | None = None, buffer_size: int = 1_000_000,
-                            reports: int = 100):
+def add_training_arguments(parser) -> None:
+    """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size`` and ``--engine`` (defaults:
+    :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device) to ``parser``."""
+    parser.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
+    parser.add_argument("--grad-updates", type=int,
+                        help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
+    parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    parser.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+
+
+def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
+                            seed: int = 0, grad_updates: int | None = None,
+                            buffer_size: int = 1_000_000, reports: int = 100):
     """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps.
 
+    ``num_envs`` and ``grad_updates``: None takes the preset's value for the device kind.
     ``reports``: about how many chunks (CSV rows, stage-change and budget checks) the run is
     split into. The epochs are rounded up to a multiple of the chunk, so the run may be up to
     one chunk (``<= steps / reports``) longer than ``steps``.
@@ -45,6 +58,8 @@ def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400
     from mjxassembly.sac import SACConfig, presets
 
     d = presets.INSTALLATION
+    kind = "gpu" if gpu else "cpu"
+    num_envs = d["num_envs"][kind] if num_envs is None else num_envs
     if steps < 2 or num_envs < 1 or reports < 1:
         raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1; got {steps}, {num_envs}, {reports}")
     epochs = -(-steps // num_envs)
@@ -55,7 +70,7 @@ def installation_sac_config(steps: int, num_envs: int, gpu: bool, *, hidden=(400
         num_envs=num_envs, num_timesteps=total, batch_size=d["batch_size"], hidden_sizes=tuple(hidden),
         learning_rate=d["lr"], alpha_learning_rate=d["lr"], tau=d["tau"], buffer_size=buffer_size,
         learning_starts=min(d["learning_starts"], total // 2),
-        grad_updates_per_step=grad_updates or d["grad_updates"]["gpu" if gpu else "cpu"],
+        grad_updates_per_step=grad_updates or d["grad_updates"][kind],
         episode_length=d["episode_length"], init_alpha=d["init_alpha"],
         bootstrap_truncation=d["bootstrap_truncation"], epochs_per_chunk=chunk,
         eval_interval=max(total // 10, num_envs), seed=seed,

@@ -128,7 +128,6 @@ def test_observation_decodes_to_the_physics_state(env, fns):
     assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
 
 
-
 def test_thesis_observation_decodes_like_the_task_one(env, fns):
     # The same physics state and shuffle key observed with the "thesis" encoding (Eq. 3-5 as
     # printed) decodes to the same poses as the default "task" encoding, so both branches of
@@ -145,6 +144,7 @@ def test_thesis_observation_decodes_like_the_task_one(env, fns):
     pos_b, rot_b = thesis.decode_observation(np.asarray(obs_thesis))
     np.testing.assert_allclose(pos_b, pos_a, atol=1e-4)
     np.testing.assert_allclose(rot_b, rot_a, atol=1e-4)
+
 
 def test_bad_inputs_raise(env):
     with pytest.raises(ValueError, match="curriculum must have shape"):

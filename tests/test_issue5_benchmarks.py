@@ -37,6 +37,9 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     # 400 steps / 4 envs = 100 epochs, chunk 1: no rounding; learning_starts = 400 // 2.
     q = sac_run.installation_sac_config(400, 4, gpu=False, hidden=(64, 64))
     assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 8)
+    # no env count given: the preset's (mjxassembly.sac.presets: 8 on a CPU, 256 on a GPU)
+    assert sac_run.installation_sac_config(400, None, gpu=False).num_envs == 8
+    assert sac_run.installation_sac_config(4096, None, gpu=True).num_envs == 256
     with pytest.raises(ValueError, match="steps >= 2"):
         sac_run.installation_sac_config(1, 4, gpu=False)
 
