@@ -39,9 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--run-dir", help="output dir (default runs/<task>-<date>-<time>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
-    p.add_argument("--num-envs", type=int, help="parallel envs (installation: 256 GPU / 8 CPU)")
+    p.add_argument("--num-envs", type=int, help="parallel envs (installation: 64 GPU / 8 CPU)")
     p.add_argument("--grad-updates", type=int,
-                   help="gradient steps per epoch (one env step of all envs; installation: 256 GPU / 8 CPU)")
+                   help="gradient steps per epoch (one env step of all envs; default: --num-envs, "
+                        "one gradient step per env step)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hidden", type=int, nargs="+", help="hidden layer sizes (thesis: 400 300)")
     p.add_argument("--lr", type=float, help="initial learning rate")
@@ -103,7 +104,7 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         buffer_size=pick(args.buffer_size, d["buffer_size"]),
         obs_dtype=args.obs_dtype,
         learning_starts=pick(args.learning_starts, min(d["learning_starts"], steps // 2)),
-        grad_updates_per_step=pick(args.grad_updates, d["grad_updates"][device]),
+        grad_updates_per_step=pick(args.grad_updates, presets.grad_updates(d, num_envs)),
         episode_length=d["episode_length"],
         epochs_per_chunk=max(1, min(1000, steps // (20 * num_envs))),  # >= 20 reports a run
         eval_interval=pick(args.eval_interval, max(steps // 20, num_envs)),

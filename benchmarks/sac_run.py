@@ -38,9 +38,9 @@ class BudgetReached(Exception):
 def add_training_arguments(parser) -> None:
     """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size`` and ``--engine`` (defaults:
     :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device) to ``parser``."""
-    parser.add_argument("--num-envs", type=int, help="parallel envs (default 256 GPU / 8 CPU)")
+    parser.add_argument("--num-envs", type=int, help="parallel envs (default 64 GPU / 8 CPU)")
     parser.add_argument("--grad-updates", type=int,
-                        help="gradient steps per epoch (default: mjxassembly.sac.presets, 256 GPU / 8 CPU)")
+                        help="gradient steps per epoch (default: one per env step, mjxassembly.sac.presets)")
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
 
@@ -50,7 +50,8 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
                             buffer_size: int = 1_000_000, reports: int = 100):
     """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps.
 
-    ``num_envs`` and ``grad_updates``: None takes the preset's value for the device kind.
+    ``num_envs``: None takes the preset's value for the device kind; ``grad_updates``: None
+    takes one gradient step per env step (the preset's update-to-data ratio).
     ``reports``: about how many chunks (CSV rows, stage-change and budget checks) the run is
     split into. The epochs are rounded up to a multiple of the chunk, so the run may be up to
     one chunk (``<= steps / reports``) longer than ``steps``.
@@ -70,7 +71,7 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
         num_envs=num_envs, num_timesteps=total, batch_size=d["batch_size"], hidden_sizes=tuple(hidden),
         learning_rate=d["lr"], alpha_learning_rate=d["lr"], tau=d["tau"], buffer_size=buffer_size,
         learning_starts=min(d["learning_starts"], total // 2),
-        grad_updates_per_step=grad_updates or d["grad_updates"][kind],
+        grad_updates_per_step=grad_updates or presets.grad_updates(d, num_envs),
         episode_length=d["episode_length"], init_alpha=d["init_alpha"],
         bootstrap_truncation=d["bootstrap_truncation"], epochs_per_chunk=chunk,
         eval_interval=max(total // 10, num_envs), seed=seed,

@@ -74,10 +74,11 @@ def test_task1_readings_of_garbled_cells(task1):
     assert (sub_of(task1, "C54").lo[0], sub_of(task1, "C54").hi[0]) == pytest.approx((0.0, math.pi / 2))
     # C62 = [-0.2, -0.1,, 0.02] read as -0.2..0.2 step 0.1
     assert [v[0] for v in sub_of(task1, "C62").values] == [-0.2, -0.1, 0.0, 0.1, 0.2]
-    # C72: move from offset [X, Y, Z] = [-0.1, 0, 0.2]: (ur2_moves, ur2_x, ur2_y, ur2_z)
+    # C72: move from offset [X, Y, Z] = [-0.1, 0, 0.2], Z mirrored away from the lock jamb:
+    # (ur2_moves, ur2_x, ur2_y, ur2_z)
     q, _ = task1.sub("C72")
     assert task1.parameters[q][1].fields == ("ur2_moves", "ur2_x", "ur2_y", "ur2_z")
-    assert sub_of(task1, "C72").values == ((1.0, -0.1, 0.0, 0.2),)
+    assert sub_of(task1, "C72").values == ((1.0, -0.1, 0.0, -0.2),)
     # stage 3 prints "C13, C22, C4-11, ...": C4-11 = C32
     assert stage_subs(task1, "3") == ("C13", "C22", "C32", "C41", "C51", "C62", "C71")
     # stage 8 as printed, with the renumbered rows: C44 = [-60..60] deg, C53 = [0..50] deg

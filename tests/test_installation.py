@@ -9,6 +9,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -90,6 +91,34 @@ def test_sizes_and_reset_ranges(env, fns):
     geo = env._geo
     expected = np.clip((tool - geo.reach_mid) / (geo.reach_range / 2), -1, 1)
     np.testing.assert_allclose(np.asarray(state.obs)[:, :3], expected, atol=1e-5)
+
+
+def test_hardware_must_rest_on_its_frame_member(env, fns):
+    # The ramp slides along the sill (+Z towards the lock-side jamb). Its valid shifts end where
+    # the block's +Z end meets the jamb's inner face: the jamb's centre minus its half-width
+    # minus the block's half-length along Z, measured from the ramp's final position.
+    m, geo = env.mj_model, env._geo
+    k = task.HARDWARE.index("ramp")
+    gid = lambda n: m.geom(n).id  # noqa: E731
+    jamb, block = gid("frame_jamb_lock"), gid("ramp_block")
+    axis = np.asarray(env._hardware_pose(jnp.int32(k), 0.0)[1]) @ geo.frame_local[k][:, 2]
+    a = int(np.argmax(np.abs(axis)))
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    gap = (abs(data.geom_xpos[jamb][a] - data.geom_xpos[block][a])
+           - m.geom_size[jamb][a] - abs(data.geom_xmat[block].reshape(3, 3)[a] @ m.geom_size[block]))
+    lo, hi = geo.shift_range[k]
+    assert hi == pytest.approx(gap, abs=1.5e-3) and 0.05 < hi < 0.1 and lo < -0.2
+    # A draw with the ramp 16 mm inside the jamb (+0.1 m) is never a valid start. The arms
+    # clear everything there (UR5e-1 0.15 m out, UR5e-2 0.2 m back from its screw), and without
+    # the check 4 of 4 such resets were valid. The same draw with the ramp on the sill is valid.
+    reset, _ = fns
+    arms = {"tool_x": 0.15, "ur2_moves": True, "ur2_x": -0.1, "ur2_z": -0.2}
+    bad = reset(_keys(), _curricula(ramp={"hardware_z": 0.1, **arms}))
+    assert np.all(np.asarray(bad.metrics["reset_failed"]) == 1)
+    assert np.all(np.asarray(bad.metrics["reset_rejections"]) == env.config.reset_candidates)
+    good = reset(_keys(), _curricula(ramp={"hardware_z": -0.1, **arms}))
+    assert np.all(np.asarray(good.metrics["reset_failed"]) == 0)
 
 
 def test_observation_decodes_to_the_physics_state(env, fns):

@@ -32,14 +32,16 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     assert c.epochs_per_chunk == 39
     assert c.num_timesteps == 3939 * 256 == 1_008_384
     assert c.num_epochs % c.epochs_per_chunk == 0
-    # train.py's GPU defaults (mjxassembly.sac.presets): one gradient step per env step
+    # train.py's defaults (mjxassembly.sac.presets): one gradient step per env step
     assert (c.hidden_sizes, c.grad_updates_per_step, c.learning_starts) == ((400, 300), 256, 10_000)
+    assert sac_run.installation_sac_config(4096, 32, gpu=True, grad_updates=8).grad_updates_per_step == 8
     # 400 steps / 4 envs = 100 epochs, chunk 1: no rounding; learning_starts = 400 // 2.
     q = sac_run.installation_sac_config(400, 4, gpu=False, hidden=(64, 64))
-    assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 8)
-    # no env count given: the preset's (mjxassembly.sac.presets: 8 on a CPU, 256 on a GPU)
+    assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 4)
+    # no env count given: the preset's (mjxassembly.sac.presets: 8 on a CPU, 64 on a GPU)
     assert sac_run.installation_sac_config(400, None, gpu=False).num_envs == 8
-    assert sac_run.installation_sac_config(4096, None, gpu=True).num_envs == 256
+    g = sac_run.installation_sac_config(4096, None, gpu=True)
+    assert (g.num_envs, g.grad_updates_per_step) == (64, 64)
     with pytest.raises(ValueError, match="steps >= 2"):
         sac_run.installation_sac_config(1, 4, gpu=False)
 

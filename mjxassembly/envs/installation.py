@@ -392,6 +392,7 @@ class _Geometry:
     ur2_ctrl: np.ndarray  # [6]
     reach_mid: np.ndarray  # [3]
     reach_range: np.ndarray  # [3]
+    shift_range: np.ndarray  # [3, 2] valid ``hardware_z`` (m) per hardware, see `_shift_range`
 
 
 def _site_ids(mj_model, names):
@@ -431,6 +432,47 @@ def _hardware_frame(connector_pos, connector_axis, approach_axis, cup_clearance)
     return point, frame
 
 
+def _shift_range(m, d, body, mocap, axis, tol=1e-3, step=1e-3, limit=1.0):
+    """The interval of displacements ``hardware_z`` (m) along ``axis`` (world) over which the
+    hardware body keeps resting on the frame: no hardware geom penetrates a frame geom deeper
+    than ``tol`` and at least one touches one (signed distance <= ``tol``), found by walking out
+    from the final pose (0) in ``step``s, both ways, up to ``limit``.
+
+    The hardware and the frame never collide in the simulation (their geoms are filtered), so
+    without this bound a curriculum draw can push the hardware into a jamb or off the end of its
+    member, starts no physical station has (Task 1's ramp: the lock-side jamb begins 84 mm
+    along +Z, the tables draw up to +0.2 m). ``d`` is left at the final pose.
+    """
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+    frame = [g for g, n in enumerate(names) if n.startswith("frame_")]
+    own = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body]
+    if not frame or not own:
+        raise ValueError("the installation scene needs 'frame_*' geoms and hardware geoms")
+    pos0 = d.mocap_pos[mocap].copy()
+
+    def resting(shift):
+        d.mocap_pos[mocap] = pos0 + shift * axis
+        mujoco.mj_kinematics(m, d)
+        dist = min(mujoco.mj_geomDistance(m, d, a, b, 10 * tol, None) for a in own for b in frame)
+        return -tol <= dist <= tol and all(
+            mujoco.mj_geomDistance(m, d, a, b, 10 * tol, None) >= -tol for a in own for b in frame)
+
+    try:
+        if not resting(0.0):
+            raise ValueError(f"hardware body {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)!r} "
+                             "does not rest on the frame at its final pose")
+        bounds = []
+        for sign in (-1.0, 1.0):
+            k = 0
+            while (k + 1) * step <= limit and resting(sign * (k + 1) * step):
+                k += 1
+            bounds.append(sign * k * step)
+    finally:
+        d.mocap_pos[mocap] = pos0
+        mujoco.mj_kinematics(m, d)
+    return np.asarray(bounds)
+
+
 def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _Geometry:
     m = mj_model
     d = mujoco.MjData(m)
@@ -459,7 +501,7 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
     if cup < 0:
         raise ValueError("the installation scene has no geom 'ur1_cup'")
     cup_clearance = float(m.geom_size[cup, 0]) + cup_margin
-    conn_local, screw_local, screw_axis, approach, frames = [], [], [], [], []
+    conn_local, screw_local, screw_axis, approach, frames, shift_range = [], [], [], [], [], []
     for k, b in enumerate(hw_bodies):
         pos, rot = d.xpos[b], d.xmat[b].reshape(3, 3)
         to_local = lambda p: (p - pos) @ rot  # rot^T (p - pos), row-wise  # noqa: E731
@@ -468,6 +510,7 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
         sl = to_local(d.site_xpos[screws[k]])
         sa = d.site_xmat[screws[k]].reshape(-1, 3, 3)[:, :, 2] @ rot
         a, f = _hardware_frame(cl, ca, task.APPROACH_AXIS[HARDWARE[k]], cup_clearance)
+        shift_range.append(_shift_range(m, d, b, hw_mocap[k], rot @ f[:, 2]))
         conn_local.append(cl)
         screw_local.append(sl)
         screw_axis.append(sa)
@@ -509,6 +552,7 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
         ur2_ctrl=ur2_ctrl,
         reach_mid=(lo + hi) / 2,
         reach_range=hi - lo,
+        shift_range=np.asarray(shift_range),
     )
 
 
@@ -767,7 +811,15 @@ class InstallationEnv(Env):
         robot1 = jnp.stack([gi["ur1"], gi["cup"]])
         others1 = jnp.stack([gi["ur2"], gi["hardware"], gi["world"]])
         contact = jnp.any(c[robot1][:, others1]) | c[gi["ur2"], gi["world"]]
-        valid = jnp.all(ik_ok) & ~contact & ~data.diverged
+        # the hardware rests on its frame member (hardware and frame never collide in the
+        # simulation, so a draw could otherwise sit inside a jamb; see `_shift_range`)
+        hw = draw.hardware
+        rot = spatial.quat_to_mat(jnp.asarray(geo.final_quat, jnp.float32)[hw])
+        axis = rot @ jnp.asarray(geo.frame_local, jnp.float32)[hw][:, 2]
+        shift = jnp.dot(draw.hw_pos - jnp.asarray(geo.final_pos, jnp.float32)[hw], axis)
+        bounds = jnp.asarray(geo.shift_range, jnp.float32)[hw]
+        placed = (shift >= bounds[0] - 1e-5) & (shift <= bounds[1] + 1e-5)
+        valid = jnp.all(ik_ok) & ~contact & ~data.diverged & placed
         episode = Episode(
             hardware=draw.hardware,
             target_screw=draw.target_screw,
