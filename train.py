@@ -122,6 +122,7 @@ def _build_env(args, sac: SACConfig):
         return env, None, {"env": "pendulum", "pendulum": dataclasses.asdict(env.config)}
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.envs.installation_task import FAILURE_NAMES
 
     env = InstallationEnv(InstallationConfig(
         engine=args.engine, reward=args.reward,
@@ -135,7 +136,7 @@ def _build_env(args, sac: SACConfig):
         )
     hook = cgrls.CurriculumHook(
         cgrls.load(args.task), cgrls.CurriculumConfig(), sac.num_envs,
-        set_curriculum=env.set_curriculum,
+        set_curriculum=env.set_curriculum, causes=FAILURE_NAMES,
     )
     desc = {
         "env": "installation",

@@ -64,6 +64,7 @@ def run(mode: str, args, t_script: float) -> dict:
 
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.envs.installation_task import FAILURE_NAMES
 
     gpu = jax.default_backend() == "gpu"
     config = sac_run.installation_sac_config(
@@ -74,7 +75,7 @@ def run(mode: str, args, t_script: float) -> dict:
     task1 = cgrls.load("task1")
     if mode == "curriculum":
         hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,
-                                    set_curriculum=env.set_curriculum)
+                                    set_curriculum=env.set_curriculum, causes=FAILURE_NAMES)
     else:
         hook = sac_run.fixed_hook(final_stage_vector(task1))
     key = jax.random.PRNGKey(args.seed)

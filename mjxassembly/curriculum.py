@@ -1040,6 +1040,8 @@ class CurriculumState:
         first_success: 1-based episode count of the stage's first success (0: none yet).
         window_success: outcomes of the last ``W`` current-stage episodes (ring), bool ``[W]``.
         window_task: their top task (-1: empty slot), int32 ``[W]``.
+        window_cause: their end cause, the env's ``metrics["failure_cause"]`` (0 for success or
+            an env without causes), int32 ``[W]``.
         window_write: next ring slot, int32 ``[]``.
         env_stage, env_task: stage and top task of each env's running episode, int32 ``[N]``.
         pending_stage, pending_task: those of the vector each env holds for a later episode
@@ -1059,6 +1061,7 @@ class CurriculumState:
     first_success: jax.Array
     window_success: jax.Array
     window_task: jax.Array
+    window_cause: jax.Array
     window_write: jax.Array
     env_stage: jax.Array
     env_task: jax.Array
@@ -1080,6 +1083,7 @@ def init_state(tables: CurriculumTables, config: CurriculumConfig, n_envs: int) 
         stage=zero, stage_episodes=zero, stage_successes=zero, first_success=zero,
         window_success=jnp.zeros((config.window,), bool),
         window_task=jnp.full((config.window,), -1, jnp.int32),
+        window_cause=jnp.zeros((config.window,), jnp.int32),
         window_write=zero,
         env_stage=envs, env_task=envs, pending_stage=envs, pending_task=envs,
         task_episodes=jnp.zeros((n_tasks,), jnp.int32),
@@ -1163,17 +1167,21 @@ def _enter_stage(state: CurriculumState, stage: jax.Array) -> CurriculumState:
     return state.replace(
         stage=stage.astype(jnp.int32), stage_episodes=zero, stage_successes=zero, first_success=zero,
         window_success=jnp.zeros_like(state.window_success),
-        window_task=jnp.full_like(state.window_task, -1), window_write=zero,
+        window_task=jnp.full_like(state.window_task, -1),
+        window_cause=jnp.zeros_like(state.window_cause), window_write=zero,
         stage_start_episode=state.stage_start_episode.at[stage].set(state.episodes),
     )
 
 
-def record(tables: CurriculumTables, state: CurriculumState, done: jax.Array, success: jax.Array) -> tuple[CurriculumState, jax.Array]:
+def record(tables: CurriculumTables, state: CurriculumState, done: jax.Array, success: jax.Array,
+           cause: jax.Array | None = None) -> tuple[CurriculumState, jax.Array]:
     """Count the episodes that ended this step and advance the stage if it is learnt.
 
     Args:
         done: bool/0-1 ``[N]``, the env's episode ended (leave out invalid transitions).
         success: bool/0-1 ``[N]``, it ended in success.
+        cause: ``[N]`` integer code of why it ended (the installation env's ``FailureCause``),
+            kept in the window for :func:`metrics`; None records 0.
 
     Only episodes of the current stage (``env_stage == stage``; not replays, not episodes
     begun before the last advance) enter the window. After ``window`` such episodes, a window
@@ -1200,6 +1208,9 @@ def record(tables: CurriculumTables, state: CurriculumState, done: jax.Array, su
         first_success=first.astype(jnp.int32),
         window_success=state.window_success.at[slot].set(success, mode="drop"),
         window_task=state.window_task.at[slot].set(state.env_task, mode="drop"),
+        window_cause=state.window_cause.at[slot].set(
+            jnp.zeros_like(state.env_task) if cause is None else jnp.asarray(cause).astype(jnp.int32),
+            mode="drop"),
         window_write=(state.window_write + n_new) % size,
         task_episodes=state.task_episodes + jnp.sum(hot, axis=0, dtype=jnp.int32),
         task_successes=state.task_successes + jnp.sum(hot & success[:, None], axis=0, dtype=jnp.int32),
@@ -1230,13 +1241,16 @@ def success_by_task(state: CurriculumState) -> tuple[jax.Array, jax.Array]:
     return wins / jnp.maximum(count, 1), count
 
 
-def metrics(tables: CurriculumTables, state: CurriculumState, hardware: Sequence[str]) -> dict[str, jax.Array]:
+def metrics(tables: CurriculumTables, state: CurriculumState, hardware: Sequence[str],
+            causes: Mapping[int, str] | None = None) -> dict[str, jax.Array]:
     """Scalars to log (jit-safe); ``hardware`` (static) names the top tasks.
 
     ``stage`` (index), ``stage_number`` (its name as a number; what :func:`stage_change_markers`
     reads), ``success_rate`` (window), ``window_episodes``, ``stage_episodes``, ``stalled``,
     ``episodes``, and per hardware ``success_rate/<hw>``, ``window_episodes/<hw>`` (window) and
-    ``episodes/<hw>``, ``successes/<hw>`` (whole run, replays included).
+    ``episodes/<hw>``, ``successes/<hw>`` (whole run, replays included). With ``causes``
+    (static, code -> name), ``ended/<name>``: the share of the window's episodes that ended
+    with that cause, to tell why a stage does not advance.
     """
     rate, count = success_by_task(state)
     out = {
@@ -1253,6 +1267,10 @@ def metrics(tables: CurriculumTables, state: CurriculumState, hardware: Sequence
         out[f"window_episodes/{hw}"] = count[t].astype(jnp.float32)
         out[f"episodes/{hw}"] = state.task_episodes[t].astype(jnp.float32)
         out[f"successes/{hw}"] = state.task_successes[t].astype(jnp.float32)
+    filled = state.window_task >= 0
+    for code, name in (causes or {}).items():
+        hits = jnp.sum(filled & (state.window_cause == code))
+        out[f"ended/{name}"] = hits / jnp.maximum(jnp.sum(filled), 1)
     return out
 
 
@@ -1268,7 +1286,8 @@ def shift_for_insertion(state: CurriculumState, index: int) -> CurriculumState:
     return state.replace(
         stage=jnp.asarray(index, jnp.int32), stage_episodes=zero, stage_successes=zero, first_success=zero,
         window_success=jnp.zeros_like(state.window_success),
-        window_task=jnp.full_like(state.window_task, -1), window_write=zero,
+        window_task=jnp.full_like(state.window_task, -1),
+        window_cause=jnp.zeros_like(state.window_cause), window_write=zero,
         env_stage=shift(state.env_stage), pending_stage=shift(state.pending_stage),
         stage_start_episode=starts.at[index].set(state.episodes),
         insertions=state.insertions.at[free].set(index),
@@ -1303,15 +1322,21 @@ class CurriculumHook:
     vector it holds, so a vector handed over when an episode ends applies to the episode after
     next (see :func:`assign`). None: the trainer resets ended envs through :meth:`reset`, which
     uses the new vectors at once.
+
+    ``causes``: code -> name of the env's ``metrics["failure_cause"]``
+    (``installation_task.FAILURE_NAMES``); each gets a ``curriculum/ended/<name>`` share of the
+    window in the logs.
     """
 
     def __init__(self, curriculum: Curriculum, config: CurriculumConfig, num_envs: int,
-                 set_curriculum: Callable[[Any, jax.Array], Any] | None = None):
+                 set_curriculum: Callable[[Any, jax.Array], Any] | None = None,
+                 causes: Mapping[int, str] | None = None):
         self.curriculum = curriculum
         self.original = curriculum
         self.config = config
         self.num_envs = int(num_envs)
         self.set_curriculum = set_curriculum
+        self.causes = dict(causes or {})
         self.env_resets_itself = set_curriculum is not None
         self.max_stages = len(curriculum.stages) + config.spare_stages
         self.hardware = curriculum.hardware
@@ -1351,7 +1376,8 @@ class CurriculumHook:
         restarts the trainer's success window and learning rate."""
         del window
         success = metrics.get("success", jnp.zeros_like(finished))
-        state, advanced = record(extra.tables, extra.state, finished, success)
+        state, advanced = record(extra.tables, extra.state, finished, success,
+                                 metrics.get("failure_cause"))
         ended = (jnp.asarray(finished) > 0) | (jnp.asarray(env_state.done) > 0)
         key, key_assign = jax.random.split(extra.key)
         vectors, state = assign(extra.tables, state, key_assign, ended, immediate=not self.env_resets_itself,
@@ -1368,7 +1394,7 @@ class CurriculumHook:
         return CurriculumCarry(extra.tables, state, vectors, key), env_state, advanced
 
     def metrics(self, extra: CurriculumCarry) -> dict[str, jax.Array]:
-        return metrics(extra.tables, extra.state, self.hardware)
+        return metrics(extra.tables, extra.state, self.hardware, self.causes)
 
     # --- host -----------------------------------------------------------------------------
 

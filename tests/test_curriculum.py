@@ -401,6 +401,30 @@ def test_no_advance_below_the_threshold_and_none_past_the_last_stage(task1):
     assert stages == [7] * 4
 
 
+def test_window_end_causes_are_logged_and_cleared_at_an_advance(task1):
+    causes = {2: "collision", 3: "cup_crash"}
+    cfg = C.CurriculumConfig(window=10, success_threshold=0.9, replay_fraction=0.0)
+    tables = C.compile_tables(task1, cfg)
+    state = C.init_state(tables, cfg, 5)
+    done = jnp.ones(5, bool)
+    success = jnp.array([True, True, True, False, False])
+    cause = jnp.array([0, 0, 0, 2, 3], jnp.int32)
+    state, _ = _record(tables, state, done, success, cause)
+    m = C.metrics(tables, state, ("ramp",), causes)
+    assert float(m["ended/collision"]) == pytest.approx(0.2) and float(m["ended/cup_crash"]) == pytest.approx(0.2)
+    # 5 more, one collision: the window (10) is full with 2 collisions and 1 cup crash
+    state, _ = _record(tables, state, done, jnp.array([True, True, True, True, False]),
+                       jnp.array([0, 0, 0, 0, 2], jnp.int32))
+    m = C.metrics(tables, state, ("ramp",), causes)
+    assert float(m["ended/collision"]) == pytest.approx(0.2) and float(m["ended/cup_crash"]) == pytest.approx(0.1)
+    # all succeed: the window passes 0.9 and the next stage starts with an empty window
+    for _ in range(2):
+        state, _ = _record(tables, state, done, done, jnp.zeros(5, jnp.int32))
+    assert int(state.stage) == 1
+    m = C.metrics(tables, state, ("ramp",), causes)
+    assert float(m["ended/collision"]) == 0.0 and "ended/none" not in m
+
+
 def test_episodes_of_other_stages_do_not_count(task1):
     cfg = C.CurriculumConfig(window=10, replay_fraction=0.0)
     tables = C.compile_tables(task1, cfg)

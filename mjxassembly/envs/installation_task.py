@@ -85,6 +85,10 @@ class FailureCause(enum.IntEnum):
     TIMEOUT = 5
 
 
+FAILURE_NAMES = {int(c): c.name.lower() for c in FailureCause if c != FailureCause.NONE}
+"""Code -> log name of every end cause but success, for ``CurriculumHook(causes=...)``."""
+
+
 # --------------------------------------------------------------------------------------------
 # Curriculum parameter vector
 # --------------------------------------------------------------------------------------------
