@@ -13,7 +13,10 @@ Episode (Sec. 3.4.2, 3.4.5, Figs. 19-20):
   ``state.info["curriculum"]`` (:mod:`mjxassembly.envs.installation_task`; layout in
   :func:`~mjxassembly.envs.installation_task.curriculum_slice`), solves the IK of both arms
   (:func:`mjxassembly.kinematics.solve_ik`) and checks the initial configuration for contacts
-  with one physics forward pass. ``reset_candidates`` draws are evaluated at once (vmapped) and
+  with one physics forward pass, and that the hardware still rests on its frame member at the
+  drawn ``hardware_z`` (not inside a jamb, not off the sill: ``_shift_range``, computed once
+  from MuJoCo signed distances, since hardware and frame never collide in the simulation).
+  ``reset_candidates`` draws are evaluated at once (vmapped) and
   the first valid one is taken (rejection sampling with a bound); ``metrics["reset_rejections"]``
   counts the invalid draws before it.
 * **step** scales the action ``(Vx, Vy, Vz, Rx, Ry, Rz)`` in [-1, 1] (Eq. 3-8) to the speed
