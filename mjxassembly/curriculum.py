@@ -1162,13 +1162,21 @@ def _window_rate(state: CurriculumState) -> jax.Array:
     return jnp.sum(state.window_success) / jnp.maximum(filled, 1)
 
 
+def _empty_window(state: CurriculumState) -> dict[str, jax.Array]:
+    """The window fields of a stage that starts afresh (``state.replace(**...)``)."""
+    return dict(
+        window_success=jnp.zeros_like(state.window_success),
+        window_task=jnp.full_like(state.window_task, -1),
+        window_cause=jnp.zeros_like(state.window_cause),
+        window_write=jnp.zeros_like(state.window_write),
+    )
+
+
 def _enter_stage(state: CurriculumState, stage: jax.Array) -> CurriculumState:
     zero = jnp.zeros((), jnp.int32)
     return state.replace(
         stage=stage.astype(jnp.int32), stage_episodes=zero, stage_successes=zero, first_success=zero,
-        window_success=jnp.zeros_like(state.window_success),
-        window_task=jnp.full_like(state.window_task, -1),
-        window_cause=jnp.zeros_like(state.window_cause), window_write=zero,
+        **_empty_window(state),
         stage_start_episode=state.stage_start_episode.at[stage].set(state.episodes),
     )
 
@@ -1285,9 +1293,7 @@ def shift_for_insertion(state: CurriculumState, index: int) -> CurriculumState:
     free = jnp.argmax(state.insertions < 0)
     return state.replace(
         stage=jnp.asarray(index, jnp.int32), stage_episodes=zero, stage_successes=zero, first_success=zero,
-        window_success=jnp.zeros_like(state.window_success),
-        window_task=jnp.full_like(state.window_task, -1),
-        window_cause=jnp.zeros_like(state.window_cause), window_write=zero,
+        **_empty_window(state),
         env_stage=shift(state.env_stage), pending_stage=shift(state.pending_stage),
         stage_start_episode=starts.at[index].set(state.episodes),
         insertions=state.insertions.at[free].set(index),

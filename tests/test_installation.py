@@ -101,12 +101,11 @@ def test_hardware_must_rest_on_its_frame_member(env, fns):
     k = task.HARDWARE.index("ramp")
     gid = lambda n: m.geom(n).id  # noqa: E731
     jamb, block = gid("frame_jamb_lock"), gid("ramp_block")
-    axis = np.asarray(env._hardware_pose(jnp.int32(k), 0.0)[1]) @ geo.frame_local[k][:, 2]
-    a = int(np.argmax(np.abs(axis)))
+    a = int(np.argmax(np.abs(geo.shift_axis[k])))
     data = mujoco.MjData(m)
     mujoco.mj_forward(m, data)
     gap = (abs(data.geom_xpos[jamb][a] - data.geom_xpos[block][a])
-           - m.geom_size[jamb][a] - abs(data.geom_xmat[block].reshape(3, 3)[a] @ m.geom_size[block]))
+           - m.geom_size[jamb][a] - np.abs(data.geom_xmat[block].reshape(3, 3)[a]) @ m.geom_size[block])
     lo, hi = geo.shift_range[k]
     assert hi == pytest.approx(gap, abs=1.5e-3) and 0.05 < hi < 0.1 and lo < -0.2
     # A draw with the ramp 16 mm inside the jamb (+0.1 m) is never a valid start. The arms

@@ -395,6 +395,7 @@ class _Geometry:
     ur2_ctrl: np.ndarray  # [6]
     reach_mid: np.ndarray  # [3]
     reach_range: np.ndarray  # [3]
+    shift_axis: np.ndarray  # [3, 3] world direction of ``hardware_z`` (the hardware's Z)
     shift_range: np.ndarray  # [3, 2] valid ``hardware_z`` (m) per hardware, see `_shift_range`
 
 
@@ -453,12 +454,11 @@ def _shift_range(m, d, body, mocap, axis, tol=1e-3, step=1e-3, limit=1.0):
         raise ValueError("the installation scene needs 'frame_*' geoms and hardware geoms")
     pos0 = d.mocap_pos[mocap].copy()
 
-    def resting(shift):
+    def resting(shift):  # the closest pair touches: none penetrates, at least one within tol
         d.mocap_pos[mocap] = pos0 + shift * axis
         mujoco.mj_kinematics(m, d)
         dist = min(mujoco.mj_geomDistance(m, d, a, b, 10 * tol, None) for a in own for b in frame)
-        return -tol <= dist <= tol and all(
-            mujoco.mj_geomDistance(m, d, a, b, 10 * tol, None) >= -tol for a in own for b in frame)
+        return -tol <= dist <= tol
 
     try:
         if not resting(0.0):
@@ -504,7 +504,8 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
     if cup < 0:
         raise ValueError("the installation scene has no geom 'ur1_cup'")
     cup_clearance = float(m.geom_size[cup, 0]) + cup_margin
-    conn_local, screw_local, screw_axis, approach, frames, shift_range = [], [], [], [], [], []
+    conn_local, screw_local, screw_axis, approach, frames = [], [], [], [], []
+    shift_axis, shift_range = [], []
     for k, b in enumerate(hw_bodies):
         pos, rot = d.xpos[b], d.xmat[b].reshape(3, 3)
         to_local = lambda p: (p - pos) @ rot  # rot^T (p - pos), row-wise  # noqa: E731
@@ -513,7 +514,8 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
         sl = to_local(d.site_xpos[screws[k]])
         sa = d.site_xmat[screws[k]].reshape(-1, 3, 3)[:, :, 2] @ rot
         a, f = _hardware_frame(cl, ca, task.APPROACH_AXIS[HARDWARE[k]], cup_clearance)
-        shift_range.append(_shift_range(m, d, b, hw_mocap[k], rot @ f[:, 2]))
+        shift_axis.append(rot @ f[:, 2])
+        shift_range.append(_shift_range(m, d, b, hw_mocap[k], shift_axis[-1]))
         conn_local.append(cl)
         screw_local.append(sl)
         screw_axis.append(sa)
@@ -555,6 +557,7 @@ def _geometry(mj_model, chain1, chain2, storage, table_height, cup_margin) -> _G
         ur2_ctrl=ur2_ctrl,
         reach_mid=(lo + hi) / 2,
         reach_range=hi - lo,
+        shift_axis=np.asarray(shift_axis),
         shift_range=np.asarray(shift_range),
     )
 
@@ -710,8 +713,8 @@ class InstallationEnv(Env):
         """World pose of hardware ``hw`` displaced by ``shift`` along its Z axis."""
         geo = self._geo
         rot = spatial.quat_to_mat(jnp.asarray(geo.final_quat, jnp.float32)[hw])
-        z_world = rot @ jnp.asarray(geo.frame_local, jnp.float32)[hw][:, 2]
-        return jnp.asarray(geo.final_pos, jnp.float32)[hw] + shift * z_world, rot
+        axis = jnp.asarray(geo.shift_axis, jnp.float32)[hw]
+        return jnp.asarray(geo.final_pos, jnp.float32)[hw] + shift * axis, rot
 
     def _tool_pose(self, hw, hw_pos, hw_rot, offset_xyz, rot_xyz):
         """UR5e-1 tool pose from the curriculum's offset and rotations (DIST_FIELDS).
@@ -817,9 +820,8 @@ class InstallationEnv(Env):
         # the hardware rests on its frame member (hardware and frame never collide in the
         # simulation, so a draw could otherwise sit inside a jamb; see `_shift_range`)
         hw = draw.hardware
-        rot = spatial.quat_to_mat(jnp.asarray(geo.final_quat, jnp.float32)[hw])
-        axis = rot @ jnp.asarray(geo.frame_local, jnp.float32)[hw][:, 2]
-        shift = jnp.dot(draw.hw_pos - jnp.asarray(geo.final_pos, jnp.float32)[hw], axis)
+        shift = jnp.dot(draw.hw_pos - jnp.asarray(geo.final_pos, jnp.float32)[hw],
+                        jnp.asarray(geo.shift_axis, jnp.float32)[hw])
         bounds = jnp.asarray(geo.shift_range, jnp.float32)[hw]
         placed = (shift >= bounds[0] - 1e-5) & (shift <= bounds[1] + 1e-5)
         valid = jnp.all(ik_ok) & ~contact & ~data.diverged & placed
