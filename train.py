@@ -83,33 +83,20 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sac_config(args, env_name: str, device: str) -> SACConfig:
-    d = presets.PRESETS[env_name]  # defaults for flags left unset (shared with benchmarks/)
-    pick = lambda value, default: default if value is None else value  # noqa: E731
-    num_envs = pick(args.num_envs, d["num_envs"][device])
-    steps = pick(args.steps, d["steps"])
-    return SACConfig(
-        num_envs=num_envs,
-        num_timesteps=steps,
-        batch_size=pick(args.batch_size, d["batch_size"]),
-        hidden_sizes=tuple(pick(args.hidden, d["hidden"])),
-        learning_rate=pick(args.lr, d["lr"]),
-        alpha_learning_rate=pick(args.lr, d["lr"]),
-        tau=pick(args.tau, d["tau"]),
-        init_alpha=pick(args.init_alpha, d["init_alpha"]),
-        target_entropy=args.target_entropy,
-        bootstrap_truncation=(
-            d["bootstrap_truncation"] if args.bootstrap_truncation is None
-            else args.bootstrap_truncation == "on"
-        ),
-        buffer_size=pick(args.buffer_size, d["buffer_size"]),
-        obs_dtype=args.obs_dtype,
-        learning_starts=pick(args.learning_starts, min(d["learning_starts"], steps // 2)),
-        grad_updates_per_step=pick(args.grad_updates, presets.grad_updates(d, num_envs)),
-        episode_length=d["episode_length"],
-        epochs_per_chunk=max(1, min(1000, steps // (20 * num_envs))),  # >= 20 reports a run
-        eval_interval=pick(args.eval_interval, max(steps // 20, num_envs)),
-        checkpoint_interval=args.checkpoint_interval,
-        seed=args.seed,
+    """The run's `SACConfig`: the flags given, the preset's defaults for the rest (shared with
+    benchmarks/, `mjxassembly.sac.presets.sac_config`), 20 reports and 20 evaluations."""
+    given = {field: getattr(args, flag) for flag, field in (
+        ("batch_size", "batch_size"), ("hidden", "hidden_sizes"), ("lr", "learning_rate"),
+        ("tau", "tau"), ("init_alpha", "init_alpha"), ("buffer_size", "buffer_size"),
+        ("learning_starts", "learning_starts"), ("eval_interval", "eval_interval"),
+    ) if getattr(args, flag) is not None}
+    if args.bootstrap_truncation is not None:
+        given["bootstrap_truncation"] = args.bootstrap_truncation == "on"
+    return presets.sac_config(
+        presets.PRESETS[env_name], device, args.steps, num_envs=args.num_envs,
+        grad_updates=args.grad_updates, target_entropy=args.target_entropy,
+        obs_dtype=args.obs_dtype, checkpoint_interval=args.checkpoint_interval, seed=args.seed,
+        **given,
     )
 
 

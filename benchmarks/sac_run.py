@@ -48,33 +48,21 @@ def add_training_arguments(parser) -> None:
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
                             seed: int = 0, grad_updates: int | None = None,
                             buffer_size: int = 1_000_000, reports: int = 100):
-    """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps.
+    """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps
+    (`mjxassembly.sac.presets.sac_config`), rounded up to whole chunks (at most one chunk,
+    ``<= steps / reports``, longer) with 10 evaluations.
 
     ``num_envs``: None takes the preset's value for the device kind; ``grad_updates``: None
     takes one gradient step per env step (the preset's update-to-data ratio).
     ``reports``: about how many chunks (CSV rows, stage-change and budget checks) the run is
-    split into. The epochs are rounded up to a multiple of the chunk, so the run may be up to
-    one chunk (``<= steps / reports``) longer than ``steps``.
+    split into.
     """
-    from mjxassembly.sac import SACConfig, presets
+    from mjxassembly.sac import presets
 
-    d = presets.INSTALLATION
-    kind = "gpu" if gpu else "cpu"
-    num_envs = d["num_envs"][kind] if num_envs is None else num_envs
-    if steps < 2 or num_envs < 1 or reports < 1:
-        raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1; got {steps}, {num_envs}, {reports}")
-    epochs = -(-steps // num_envs)
-    chunk = max(1, min(1000, epochs // reports))
-    epochs = -(-epochs // chunk) * chunk
-    total = epochs * num_envs
-    return SACConfig(
-        num_envs=num_envs, num_timesteps=total, batch_size=d["batch_size"], hidden_sizes=tuple(hidden),
-        learning_rate=d["lr"], alpha_learning_rate=d["lr"], tau=d["tau"], buffer_size=buffer_size,
-        learning_starts=min(d["learning_starts"], total // 2),
-        grad_updates_per_step=grad_updates or presets.grad_updates(d, num_envs),
-        episode_length=d["episode_length"], init_alpha=d["init_alpha"],
-        bootstrap_truncation=d["bootstrap_truncation"], epochs_per_chunk=chunk,
-        eval_interval=max(total // 10, num_envs), seed=seed,
+    return presets.sac_config(
+        presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs,
+        grad_updates=grad_updates, reports=reports, evaluations=10, whole_chunks=True,
+        hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
     )
 
 

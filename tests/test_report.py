@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from mjxassembly import report
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -89,3 +91,27 @@ def test_train_cli_target_entropy_reaches_the_sac_config():
     assert default.target_entropy is None  # the trainer then uses -|A| = -6
     set_ = train_script._sac_config(parser.parse_args(["--target-entropy", "-3"]), "installation", "cpu")
     assert set_.target_entropy == -3.0
+
+
+def test_train_cli_and_benchmarks_build_the_same_sac_config():
+    # train.py and benchmarks/sac_run.py both build from mjxassembly.sac.presets.sac_config:
+    # the same flags give the same SAC, apart from the benchmark's whole-chunk rounding and
+    # its 10 evaluations.
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import sac_run
+    import train as train_script
+    from mjxassembly.sac import presets
+
+    args = train_script._parser().parse_args(["--steps", "4000", "--num-envs", "4", "--lr", "1e-3",
+                                              "--hidden", "64", "64"])
+    cli = train_script._sac_config(args, "installation", "cpu")
+    bench = sac_run.installation_sac_config(4000, 4, gpu=False, hidden=(64, 64))
+    assert (cli.learning_rate, cli.alpha_learning_rate, cli.hidden_sizes) == (1e-3, 1e-3, (64, 64))
+    assert (cli.num_envs, cli.grad_updates_per_step, cli.epochs_per_chunk) == (4, 4, 50)
+    assert (bench.num_envs, bench.grad_updates_per_step, bench.learning_starts) == (4, 4, 2000)
+    assert cli.learning_starts == 2000 and cli.eval_interval == 200 and bench.eval_interval == 400
+    with pytest.raises(TypeError, match="unknown SACConfig fields"):
+        presets.sac_config(presets.INSTALLATION, "cpu", 4000, hiden_sizes=(64,))
+    with pytest.raises(ValueError, match="'gpu' or 'cpu'"):
+        presets.sac_config(presets.INSTALLATION, "tpu", 4000)

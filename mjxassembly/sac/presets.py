@@ -46,3 +46,55 @@ def grad_updates(preset, num_envs: int) -> int:
     """Gradient steps per epoch of ``num_envs`` new transitions at the preset's update-to-data
     ratio (at least one)."""
     return max(1, round(preset["update_to_data"] * num_envs))
+
+
+_ratio_updates = grad_updates  # `sac_config`'s ``grad_updates`` argument shadows the name
+
+
+def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int | None = None,
+               grad_updates: int | None = None, reports: int = 20, evaluations: int = 20,
+               whole_chunks: bool = False, **overrides):
+    """The `mjxassembly.sac.SACConfig` of ``preset`` (a mapping above) on ``device``
+    (``"gpu"`` or ``"cpu"``), as ``train.py`` and the issue-5 benchmarks build it.
+
+    ``steps``, ``num_envs``, ``grad_updates``: None takes the preset's (the gradient steps at
+    its update-to-data ratio, `grad_updates`). ``reports``: about how many chunks (progress
+    lines, CSV rows, curriculum checks) the run is split into, at most 1,000 epochs each;
+    ``evaluations``: about how many deterministic evaluations it logs. ``whole_chunks`` rounds
+    the run up to a multiple of the chunk (at most one chunk longer), so every chunk runs the
+    same compiled program. ``overrides``: any other `SACConfig` field; the learning rate sets
+    the temperature's too unless ``alpha_learning_rate`` is given. The learning start is at
+    most half the run.
+    """
+    from mjxassembly.sac.train import SACConfig
+
+    if device not in ("gpu", "cpu"):
+        raise ValueError(f"device must be 'gpu' or 'cpu', got {device!r}")
+    steps = preset["steps"] if steps is None else steps
+    num_envs = preset["num_envs"][device] if num_envs is None else num_envs
+    if steps < 2 or num_envs < 1 or reports < 1 or evaluations < 1:
+        raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1, evaluations >= 1; "
+                         f"got {steps}, {num_envs}, {reports}, {evaluations}")
+    epochs = -(-steps // num_envs)
+    chunk = max(1, min(1000, epochs // reports))
+    if whole_chunks:
+        steps = -(-epochs // chunk) * chunk * num_envs
+    lr = overrides.pop("learning_rate", preset["lr"])
+    fields = dict(
+        num_envs=num_envs, num_timesteps=steps, batch_size=preset["batch_size"],
+        hidden_sizes=tuple(preset["hidden"]), learning_rate=lr, alpha_learning_rate=lr,
+        tau=preset["tau"], init_alpha=preset["init_alpha"],
+        bootstrap_truncation=preset["bootstrap_truncation"], buffer_size=preset["buffer_size"],
+        learning_starts=min(preset["learning_starts"], steps // 2),
+        grad_updates_per_step=grad_updates or _ratio_updates(preset, num_envs),
+        episode_length=preset["episode_length"], epochs_per_chunk=chunk,
+        eval_interval=max(steps // evaluations, num_envs),
+    )
+    unknown = set(overrides) - set(SACConfig.__dataclass_fields__)
+    if unknown:
+        raise TypeError(f"unknown SACConfig fields: {sorted(unknown)}")
+    fields.update(overrides)
+    if "hidden_sizes" in overrides:
+        fields["hidden_sizes"] = tuple(overrides["hidden_sizes"])
+    return SACConfig(**fields)
+
