@@ -1116,79 +1116,87 @@ class InstallationEnv(Env):
             raise ValueError(f"action must have shape (6,) per environment, got {action.shape}")
         action = jnp.clip(jnp.where(jnp.isfinite(action), action, 0.0), -1.0, 1.0)
 
-        # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
-        twist1 = jnp.concatenate([action[:3] * cfg.max_linear_speed, action[3:] * cfg.max_angular_speed])
-        q1, q2 = ep.q_cmd[:6], ep.q_cmd[6:]
-        # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
-        step_n = ep.step + 1
-        length = jnp.linalg.norm(ep.ur2_goal - ep.ur2_start)
-        progress = jnp.clip(step_n * self.dt * cfg.ur2_speed / jnp.maximum(length, 1e-9), 0.0, 1.0)
-        target2 = ep.ur2_start + progress * (ep.ur2_goal - ep.ur2_start)
-        pos2, rot2 = kinematics.fk(self.chain2, q2)
-        twist2 = jnp.concatenate([target2 - pos2, spatial.orientation_error(ep.ur2_rot, rot2)]) / self.dt
-        qdot, ok, _ = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
-            self._chains_step, ep.q_cmd.reshape(2, 6), jnp.stack([twist1, twist2]))
-        ok1, ok2 = ok[0], ok[1]
-        q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
-        q1_new = q_cmd[:6]
-        # The draws in progress get their IK iterations, then their check rides along in the
-        # physics loop (the next episode's start, see the module docstring).
-        ts = state.task
-        draws, decided, draw_ok = jax.vmap(self._advance)(ts.draws)
-        if self._fuse_draw_check:
-            data, draws_data = self._physics_with_draws(
-                state.data, self._ctrl(q_cmd), self._unforwarded(draws, state.data))
-        else:
-            data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
-            draws_data = jax.vmap(self._forward)(draws)
+        with jax.named_scope("arm_ik"):
+            # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
+            twist1 = jnp.concatenate([action[:3] * cfg.max_linear_speed, action[3:] * cfg.max_angular_speed])
+            q1, q2 = ep.q_cmd[:6], ep.q_cmd[6:]
+            # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
+            step_n = ep.step + 1
+            length = jnp.linalg.norm(ep.ur2_goal - ep.ur2_start)
+            progress = jnp.clip(step_n * self.dt * cfg.ur2_speed / jnp.maximum(length, 1e-9), 0.0, 1.0)
+            target2 = ep.ur2_start + progress * (ep.ur2_goal - ep.ur2_start)
+            pos2, rot2 = kinematics.fk(self.chain2, q2)
+            twist2 = jnp.concatenate([target2 - pos2, spatial.orientation_error(ep.ur2_rot, rot2)]) / self.dt
+            qdot, ok, _ = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
+                self._chains_step, ep.q_cmd.reshape(2, 6), jnp.stack([twist1, twist2]))
+            ok1, ok2 = ok[0], ok[1]
+            q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
+            q1_new = q_cmd[:6]
+        with jax.named_scope("draw_ik"):
+            # The draws in progress get their IK iterations, then their check rides along in the
+            # physics loop (the next episode's start, see the module docstring).
+            ts = state.task
+            draws, decided, draw_ok = jax.vmap(self._advance)(ts.draws)
+        with jax.named_scope("physics"):
+            if self._fuse_draw_check:
+                data, draws_data = self._physics_with_draws(
+                    state.data, self._ctrl(q_cmd), self._unforwarded(draws, state.data))
+            else:
+                data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
+                draws_data = jax.vmap(self._forward)(draws)
 
-        # Outcome of the transition.
-        obs_next = self.observe(data, ep, key_obs)
-        tool_pos = data.site_xpos[geo.tool_site]
-        diverged = data.diverged | ~jnp.all(jnp.isfinite(obs_next)) | ~jnp.all(jnp.isfinite(tool_pos))
-        c, gi = data.contacts, self._g
-        collision = (
-            c[gi["ur1"], gi["ur2"]] | c[gi["ur1"], gi["hardware"]] | c[gi["ur1"], gi["world"]]
-            | c[gi["cup"], gi["ur2"]] | c[gi["cup"], gi["world"]]
-        )
-        speed = jnp.linalg.norm(tool_pos - ep.tool_pos) / self.dt
-        cup_crash = c[gi["cup"], gi["hardware"]] & (speed > cfg.crash_speed)
-        no_ik = ~ok1 | ~ok2
+        with jax.named_scope("observe"):
+            # Outcome of the transition.
+            obs_next = self.observe(data, ep, key_obs)
+        with jax.named_scope("outcome"):
+            tool_pos = data.site_xpos[geo.tool_site]
+            diverged = data.diverged | ~jnp.all(jnp.isfinite(obs_next)) | ~jnp.all(jnp.isfinite(tool_pos))
+            c, gi = data.contacts, self._g
+            collision = (
+                c[gi["ur1"], gi["ur2"]] | c[gi["ur1"], gi["hardware"]] | c[gi["ur1"], gi["world"]]
+                | c[gi["cup"], gi["ur2"]] | c[gi["cup"], gi["world"]]
+            )
+            speed = jnp.linalg.norm(tool_pos - ep.tool_pos) / self.dt
+            cup_crash = c[gi["cup"], gi["hardware"]] & (speed > cfg.crash_speed)
+            no_ik = ~ok1 | ~ok2
 
-        terms = self._reward_terms(data, ep)
-        success = terms["min_distance"] < cfg.success_distance
-        done, cause, success = task.termination(diverged, collision, cup_crash, no_ik, success, step_n, cfg.max_steps)
-        failure = (cause != FailureCause.NONE) & (cause != FailureCause.TIMEOUT)
-        reward = self._reward(terms, success, failure, step_n, action, q1_new - q1)
-        reward = jnp.where(diverged, 0.0, reward)
-        ret = ep.ret + reward
+            terms = self._reward_terms(data, ep)
+            success = terms["min_distance"] < cfg.success_distance
+            done, cause, success = task.termination(
+                diverged, collision, cup_crash, no_ik, success, step_n, cfg.max_steps)
+            failure = (cause != FailureCause.NONE) & (cause != FailureCause.TIMEOUT)
+            reward = self._reward(terms, success, failure, step_n, action, q1_new - q1)
+            reward = jnp.where(diverged, 0.0, reward)
+            ret = ep.ret + reward
 
-        # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
-        cand, cand_rejections, cand_valid, draws = self._settle_draws(
-            draws, decided, draw_ok, draws_data, key_cand, state.info["curriculum"])
-        fresh, acc = ts.pending_fresh, ts.pending_rejections
-        with_rejections = lambda start, n: start.replace(  # noqa: E731
-            episode=start.episode.replace(rejections=jnp.asarray(n, jnp.float32)))
-        cand_late = with_rejections(cand, acc + cand_rejections)  # found after acc failures
-        # not done: fill an empty (stale) pending slot with a valid draw, else keep it
-        pending_nd = _select(fresh | ~cand_valid, ts.pending, cand_late)
-        acc_nd = jnp.where(fresh, acc, jnp.where(cand_valid, 0.0, acc + cand_rejections))
-        # done: start from the fresh pending, else this step's draw, else reuse the stale one
-        new_start = _select(fresh, ts.pending, _select(
-            cand_valid, cand_late, with_rejections(ts.pending, acc + cand_rejections)))
-        reused = ~fresh & ~cand_valid
-        pending_d = _select(fresh & cand_valid, with_rejections(cand, cand_rejections), new_start)
-        acc_d = jnp.where(fresh & ~cand_valid, cand_rejections, 0.0)
-        pending = _select(done, pending_d, pending_nd)
-        pending_fresh = jnp.where(done, fresh & cand_valid, fresh | cand_valid)
-        acc_next = jnp.where(done, acc_d, acc_nd)
+        with jax.named_scope("settle_draws"):
+            # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
+            cand, cand_rejections, cand_valid, draws = self._settle_draws(
+                draws, decided, draw_ok, draws_data, key_cand, state.info["curriculum"])
+        with jax.named_scope("auto_reset"):
+            fresh, acc = ts.pending_fresh, ts.pending_rejections
+            with_rejections = lambda start, n: start.replace(  # noqa: E731
+                episode=start.episode.replace(rejections=jnp.asarray(n, jnp.float32)))
+            cand_late = with_rejections(cand, acc + cand_rejections)  # found after acc failures
+            # not done: fill an empty (stale) pending slot with a valid draw, else keep it
+            pending_nd = _select(fresh | ~cand_valid, ts.pending, cand_late)
+            acc_nd = jnp.where(fresh, acc, jnp.where(cand_valid, 0.0, acc + cand_rejections))
+            # done: start from the fresh pending, else this step's draw, else reuse the stale one
+            new_start = _select(fresh, ts.pending, _select(
+                cand_valid, cand_late, with_rejections(ts.pending, acc + cand_rejections)))
+            reused = ~fresh & ~cand_valid
+            pending_d = _select(fresh & cand_valid, with_rejections(cand, cand_rejections), new_start)
+            acc_d = jnp.where(fresh & ~cand_valid, cand_rejections, 0.0)
+            pending = _select(done, pending_d, pending_nd)
+            pending_fresh = jnp.where(done, fresh & cand_valid, fresh | cand_valid)
+            acc_next = jnp.where(done, acc_d, acc_nd)
 
-        running = ep.replace(q_cmd=q_cmd, tool_pos=tool_pos, step=step_n, ret=ret)
-        next_episode = _select(done, new_start.episode, running)
-        next_data = _select(done, new_start.data, data)
-        obs_reset = self.observe(new_start.data, new_start.episode, key_obs)
-        obs = jnp.where(done, obs_reset, obs_next)
-        next_obs = jnp.where(diverged, state.obs, obs_next)
+            running = ep.replace(q_cmd=q_cmd, tool_pos=tool_pos, step=step_n, ret=ret)
+            next_episode = _select(done, new_start.episode, running)
+            next_data = _select(done, new_start.data, data)
+            obs_reset = self.observe(new_start.data, new_start.episode, key_obs)
+            obs = jnp.where(done, obs_reset, obs_next)
+            next_obs = jnp.where(diverged, state.obs, obs_next)
 
         hw_onehot = (jnp.arange(len(HARDWARE)) == ep.hardware) & done
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731

@@ -1,0 +1,51 @@
+"""benchmarks/env_profile.py's trace split: HLO ops mapped to named scopes, nested host events
+counted once."""
+
+import importlib.util
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+_PATH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "env_profile.py"
+_spec = importlib.util.spec_from_file_location("env_profile", _PATH)
+env_profile = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(env_profile)
+
+
+def test_leaves_drop_an_event_that_encloses_others():
+    ev = lambda ts, dur, name, tid=1: {"ph": "X", "pid": 1, "tid": tid, "ts": ts, "dur": dur,  # noqa: E731
+                                       "name": name, "args": {"hlo_module": "m", "hlo_op": name}}
+    events = [ev(0, 10, "while.1"), ev(1, 3, "body_a"), ev(5, 4, "body_b"), ev(12, 2, "after"),
+              ev(0, 5, "other_thread", tid=2)]
+    got = env_profile.kernel_events(events, "m")
+    assert sorted(got) == [("after", 2.0), ("body_a", 3.0), ("body_b", 4.0), ("other_thread", 5.0)]
+
+
+def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
+    def f(x):
+        with jax.named_scope("physics"):
+            y = jnp.sin(x) @ x
+        with jax.named_scope("observe"):
+            z = jnp.cumsum(y, 0) * 2.0
+        return jnp.tanh(z) + 1.0
+
+    x = jnp.ones((256, 256))
+    out = env_profile.trace_step(jax.vmap(f), (x[None],), 3, str(tmp_path))
+    assert out["calls"] == 3 and out["kernel_ms"] > 0
+    assert out["wall_ms"] >= out["kernel_ms"] * 0.5  # kernels overlap threads at most a little
+    # the matrix product is the costliest op and lies in the physics scope
+    assert max(out["scopes"], key=lambda k: out["scopes"][k]["kernel_ms"]) == "physics"
+    assert "observe" in out["scopes"]
+    assert sum(s["kernel_ms"] for s in out["scopes"].values()) == pytest.approx(out["kernel_ms"])
+
+
+def test_op_scopes_reads_the_first_scope_of_op_name():
+    text = '\n'.join([
+        '  %fusion.3 = f32[4]{0} fusion(%p), kind=kLoop, metadata={op_name="jit(step)/vmap(physics)/while/body/add"}',
+        '  ROOT %copy.2 = f32[4]{0} copy(%x), metadata={op_name="jit(step)/observe/physics/mul"}',
+        '  %tuple.1 = (f32[4]) tuple(%x)',
+        '  %neg.1 = f32[4]{0} negate(%x), metadata={op_name="jit(step)/other_thing/neg"}',
+    ])
+    assert env_profile.op_scopes(text) == {"fusion.3": "physics", "copy.2": "observe", "neg.1": "other"}
