@@ -1,17 +1,27 @@
-"""benchmarks/env_profile.py's trace split: HLO ops mapped to named scopes, nested host events
-counted once."""
+"""benchmarks/trace_split.py (env_profile.py --trace, sac_vs_brax.py --trace): HLO ops mapped to
+named scopes, nested host events counted once."""
 
 import importlib.util
 import pathlib
+import sys
 
 import jax
 import jax.numpy as jnp
 import pytest
 
-_PATH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "env_profile.py"
-_spec = importlib.util.spec_from_file_location("env_profile", _PATH)
-env_profile = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(env_profile)
+_BENCH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
+sys.path.insert(0, str(_BENCH))  # env_profile.py imports its sibling trace_split.py
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+env_profile = _load("env_profile")
+trace_split = _load("trace_split")
 
 
 def test_leaves_drop_an_event_that_encloses_others():
@@ -19,7 +29,7 @@ def test_leaves_drop_an_event_that_encloses_others():
                                        "name": name, "args": {"hlo_module": "m", "hlo_op": name}}
     events = [ev(0, 10, "while.1"), ev(1, 3, "body_a"), ev(5, 4, "body_b"), ev(12, 2, "after"),
               ev(0, 5, "other_thread", tid=2)]
-    got = env_profile.kernel_events(events, "m")
+    got = trace_split.kernel_events(events, "m")
     assert sorted(got) == [("after", 2.0), ("body_a", 3.0), ("body_b", 4.0), ("other_thread", 5.0)]
 
 
@@ -39,6 +49,10 @@ def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
     assert max(out["scopes"], key=lambda k: out["scopes"][k]["kernel_ms"]) == "physics"
     assert "observe" in out["scopes"]
     assert sum(s["kernel_ms"] for s in out["scopes"].values()) == pytest.approx(out["kernel_ms"])
+    events, _ = trace_split.load_events(str(tmp_path))
+    per_module = trace_split.modules(events)
+    assert per_module[out["module"]]["launches"] == pytest.approx(
+        3 * sum(s["launches"] for s in out["scopes"].values()))
 
 
 def test_op_scopes_reads_the_first_scope_of_op_name():
@@ -48,4 +62,4 @@ def test_op_scopes_reads_the_first_scope_of_op_name():
         '  %tuple.1 = (f32[4]) tuple(%x)',
         '  %neg.1 = f32[4]{0} negate(%x), metadata={op_name="jit(step)/other_thing/neg"}',
     ])
-    assert env_profile.op_scopes(text) == {"fusion.3": "physics", "copy.2": "observe", "neg.1": "other"}
+    assert trace_split.op_scopes(text, env_profile.STEP_SCOPES) == {"fusion.3": "physics", "copy.2": "observe", "neg.1": "other"}

@@ -1,0 +1,172 @@
+"""Split a ``jax.profiler`` trace of a compiled program by the program's ``jax.named_scope``s
+(benchmarks/env_profile.py, benchmarks/sac_vs_brax.py).
+
+Each executed HLO op of the trace is mapped to its scope through the ``op_name`` metadata of
+the compiled module's text (``compiled.as_text()``); ops outside every scope count as
+``other``. Kernel time is the sum of the ops' durations (on a GPU the device's kernels; on
+XLA:CPU the host threads' op events, an enclosing ``while`` counted once through its body);
+the wall time no kernel covers is launch gaps and host round trips (e.g. the predicate of a
+``while`` or ``cond``, which XLA:GPU copies to the host).
+"""
+
+from __future__ import annotations
+
+import glob
+import gzip
+import json
+import os
+import re
+from collections import defaultdict
+
+_HLO_INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([^\s=]+)\s*=\s")
+_HLO_OP_NAME = re.compile(r'metadata=\{[^}]*?op_name="([^"]*)"')
+_HLO_CALLS = re.compile(r"calls=%?([^\s,}]+)")
+_HLO_COMPUTATION = re.compile(r"^(?:ENTRY\s+)?%?([^\s(]+)\s*\(.*\{\s*$")
+
+
+def _scope_of(op_name: str, scopes) -> str:
+    for part in op_name.split("/"):
+        inner = part[part.index("(") + 1:-1] if part.endswith(")") and "(" in part else part
+        if inner in scopes:
+            return inner
+    return "other"
+
+
+def op_scopes(hlo_text: str, scopes) -> dict[str, str]:
+    """``{HLO instruction name: scope}`` of a compiled module's text (``compiled.as_text()``):
+    the first path component of the instruction's ``op_name`` that names one of ``scopes``
+    (a transform may wrap it, ``vmap(physics)``), else ``"other"``. A fusion without metadata
+    takes the most common scope of the computation it calls; an op still without one (XLA:CPU
+    drops the metadata of the dots it rewrites) that of the first of its users that has one."""
+    own, calls, members, users = {}, {}, defaultdict(list), defaultdict(list)
+    instructions = set()
+    computation = None
+    for line in hlo_text.splitlines():
+        m = _HLO_COMPUTATION.match(line)
+        if m:
+            computation = m.group(1)
+            continue
+        m = _HLO_INSTR.match(line)
+        if not m:
+            continue
+        name = m.group(1)
+        instructions.add(name)
+        op = _HLO_OP_NAME.search(line)
+        if op:
+            own[name] = _scope_of(op.group(1), scopes)
+            members[computation].append(own[name])
+        c = _HLO_CALLS.search(line)
+        if c:
+            calls[name] = c.group(1)
+        body = re.sub(r"(calls|to_apply|condition|body)=%?[^\s,}]+", "", line.split("=", 1)[1])
+        for operand in re.findall(r"%([^\s,)]+)", body):
+            users[operand].append(name)
+    out = dict(own)
+    for name, callee in calls.items():
+        if out.get(name, "other") == "other":
+            inside = [sc for sc in members.get(callee, []) if sc != "other"]
+            if inside:
+                out[name] = max(set(inside), key=inside.count)
+    for _ in range(8):  # along chains of unattributed users
+        changed = False
+        for name, uses in users.items():
+            if name in instructions and out.get(name, "other") == "other":
+                scope = next((out[u] for u in uses if out.get(u, "other") != "other"), None)
+                if scope:
+                    out[name], changed = scope, True
+        if not changed:
+            break
+    return out
+
+
+def kernel_events(trace_events, module: str):
+    """``(name, duration us)`` of the executed ops of HLO module ``module`` in a Chrome/Perfetto
+    trace: the device's events where the trace has device processes (``/device:GPU``), else
+    the host's (XLA:CPU runs ops on host threads)."""
+    names = {e["pid"]: e["args"].get("name", "") for e in trace_events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    ops = [e for e in trace_events if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == module
+           and "hlo_op" in e["args"]]
+    device = [e for e in ops if "/device:" in names.get(e["pid"], "")]
+    return [(e["args"]["hlo_op"], float(e.get("dur", 0.0))) for e in _leaves(device or ops)]
+
+
+def _leaves(events):
+    """The events that enclose no other event of their thread (a host ``while`` op's event
+    spans its body's ops; counting both would count the body twice)."""
+    by_thread = defaultdict(list)
+    for e in events:
+        by_thread[(e["pid"], e["tid"])].append(e)
+    out = []
+    for evs in by_thread.values():
+        evs.sort(key=lambda e: (e["ts"], -e.get("dur", 0.0)))
+        for e, nxt in zip(evs, evs[1:] + [None]):
+            if nxt is None or nxt["ts"] >= e["ts"] + e.get("dur", 0.0):
+                out.append(e)
+    return out
+
+
+def scope_table(events, scopes: dict[str, str], calls: int, wall_s: float) -> dict:
+    """Kernel time and launches per call by scope, and the wall time per call not covered
+    (``events``: `kernel_events`; ``scopes``: `op_scopes`)."""
+    ms, count, op_ms = defaultdict(float), defaultdict(int), defaultdict(float)
+    for name, dur in events:
+        scope = scopes.get(name, "other")
+        ms[scope] += dur / 1e3 / calls
+        count[scope] += 1
+        op_ms[(scope, name)] += dur / 1e3 / calls
+    kernel_ms = sum(ms.values())
+    wall_ms = 1e3 * wall_s / calls
+    return {"calls": calls, "wall_ms": wall_ms, "kernel_ms": kernel_ms,
+            "uncovered_ms": wall_ms - kernel_ms,
+            "scopes": {k: {"kernel_ms": ms[k], "launches": count[k] / calls,
+                           "top_ops": top_ops(op_ms, k)}
+                       for k in sorted(ms, key=ms.get, reverse=True)}}
+
+
+def top_ops(op_ms, scope: str, n: int = 8) -> list:
+    """The ``n`` costliest ``[op, ms per call]`` of ``scope``."""
+    rows = sorted(((name, t) for (sc, name), t in op_ms.items() if sc == scope), key=lambda r: -r[1])
+    return [[name, t] for name, t in rows[:n]]
+
+
+def load_events(out_dir: str) -> tuple[list, str]:
+    """``(trace events, path)`` of the newest ``perfetto_trace.json.gz`` under ``out_dir``
+    (``jax.profiler.trace(out_dir, create_perfetto_trace=True)``)."""
+    paths = sorted(glob.glob(os.path.join(out_dir, "**", "perfetto_trace.json.gz"), recursive=True),
+                   key=os.path.getmtime)
+    if not paths:
+        raise RuntimeError(f"jax.profiler wrote no perfetto_trace.json.gz under {out_dir}")
+    with gzip.open(paths[-1]) as f:
+        trace = json.load(f)
+    return (trace["traceEvents"] if isinstance(trace, dict) else trace), paths[-1]
+
+
+def module_name(hlo_text: str) -> str:
+    return re.search(r"HloModule\s+([^\s,]+)", hlo_text).group(1)
+
+
+def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dict:
+    """`scope_table` of the module of ``hlo_text`` in the trace under ``out_dir``."""
+    trace_events, path = load_events(out_dir)
+    module = module_name(hlo_text)
+    events = kernel_events(trace_events, module)
+    if not events:
+        raise RuntimeError(f"the trace under {out_dir} has no executed ops of module {module}")
+    return {"module": module, "trace": path,
+            **scope_table(events, op_scopes(hlo_text, scopes), calls, wall_s)}
+
+
+def modules(trace_events) -> dict[str, dict]:
+    """Kernel launches and kernel ms of every HLO module in a trace (device events where the
+    trace has a device, else host), costliest first."""
+    names = {e["pid"]: e["args"].get("name", "") for e in trace_events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    ops = [e for e in trace_events if e.get("ph") == "X" and "hlo_op" in e.get("args", {})]
+    device = [e for e in ops if "/device:" in names.get(e["pid"], "")]
+    out = defaultdict(lambda: {"launches": 0, "kernel_ms": 0.0})
+    for e in _leaves(device or ops):
+        row = out[e["args"].get("hlo_module", "?")]
+        row["launches"] += 1
+        row["kernel_ms"] += float(e.get("dur", 0.0)) / 1e3
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]["kernel_ms"]))
