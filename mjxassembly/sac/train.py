@@ -527,29 +527,33 @@ class Trainer:
         batch, key = inputs
         key_next, key_pi = jax.random.split(key)
         shape = (c.batch_size, self.networks.action_size)
-        critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
-        (critic_loss, aux), grads = critic_grad_fn(
-            critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
-            networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
-        )
-        updates, critic_opt = self.critic_opt.update(grads, critic_opt, critic)
-        critic = optax.apply_updates(critic, updates)
+        with jax.named_scope("critic_update"):
+            critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
+            (critic_loss, aux), grads = critic_grad_fn(
+                critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
+                networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
+            )
+            updates, critic_opt = self.critic_opt.update(grads, critic_opt, critic)
+            critic = optax.apply_updates(critic, updates)
 
-        actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
-        (actor_loss, log_prob), grads = actor_grad_fn(
-            actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
-            networks=self.networks,
-        )
-        updates, actor_opt = self.actor_opt.update(grads, actor_opt, actor)
-        actor = optax.apply_updates(actor, updates)
+        with jax.named_scope("actor_update"):
+            actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
+            (actor_loss, log_prob), grads = actor_grad_fn(
+                actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
+                networks=self.networks,
+            )
+            updates, actor_opt = self.actor_opt.update(grads, actor_opt, actor)
+            actor = optax.apply_updates(actor, updates)
 
-        alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
-            log_alpha, log_prob, self.target_entropy
-        )
-        update, alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
-        log_alpha = optax.apply_updates(log_alpha, update)
+        with jax.named_scope("alpha_update"):
+            alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
+                log_alpha, log_prob, self.target_entropy
+            )
+            update, alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
+            log_alpha = optax.apply_updates(log_alpha, update)
 
-        target = losses.polyak_update(target, critic, c.tau)
+        with jax.named_scope("target_update"):
+            target = losses.polyak_update(target, critic, c.tau)
         metrics = dict(
             critic_loss=critic_loss, actor_loss=actor_loss, alpha_loss=alpha_loss,
             alpha=jnp.exp(log_alpha), entropy=-jnp.mean(log_prob), q=aux.q, target_q=aux.target_q,
@@ -569,57 +573,61 @@ class Trainer:
         c = self.config
         key, key_act, key_random, key_reset, key_update = jax.random.split(s.key, 5)
 
-        # Act: uniform random until learning_starts transitions are in (as SB3), then pi.
-        obs = s.env_state.obs
-        mean, log_std = self.networks.actor_apply(s.actor_params, obs)
-        policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
-        random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
-        explore = s.buffer.size < c.learning_starts
-        action = jnp.where(explore, random_action, policy_action)
-        nxt = self._vstep(s.env_state, action)
+        with jax.named_scope("act"):
+            # Act: uniform random until learning_starts transitions are in (as SB3), then pi.
+            obs = s.env_state.obs
+            mean, log_std = self.networks.actor_apply(s.actor_params, obs)
+            policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
+            random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
+            explore = s.buffer.size < c.learning_starts
+            action = jnp.where(explore, random_action, policy_action)
+        with jax.named_scope("env_step"):
+            nxt = self._vstep(s.env_state, action)
 
-        # Classify episode ends: truncation (time limit) bootstraps, anything else is terminal.
-        done = nxt.done > 0
-        zeros = jnp.zeros_like(done)
-        truncated = (nxt.info["truncation"] > 0) if "truncation" in nxt.info else zeros
-        length = s.episode_length + 1
-        if not self.self_resetting:
-            time_up = (length >= c.episode_length) & ~done
-            truncated = truncated | time_up
-            done = done | time_up
-        if not c.bootstrap_truncation:  # the horizon is part of the task: its end is terminal
-            truncated = zeros
-        terminal = done & ~truncated
-        # A self-resetting env's obs after `done` is the new episode's: bootstrap through the
-        # true successor in info["next_obs"] if the env provides it, else drop truncated rows
-        # from the critic loss.
-        next_obs = nxt.info.get("next_obs", nxt.obs)
-        weight = jnp.ones_like(done)
-        if self.self_resetting and "next_obs" not in nxt.info:
-            weight = ~truncated
-        transition = replay.Transition(
-            obs=obs, action=action, reward=nxt.reward,
-            discount=1.0 - terminal.astype(jnp.float32), weight=weight.astype(jnp.float32),
-            next_obs=next_obs,
-        )
-        valid = replay.finite_rows(transition)
-        if "valid" in nxt.info:  # the env flags transitions that are not (e.g. diverged physics)
-            valid = valid & (nxt.info["valid"] > 0)
-        buffer = self._insert(s.buffer, transition, valid)
+        with jax.named_scope("insert"):
+            # Classify episode ends: truncation (time limit) bootstraps, anything else is terminal.
+            done = nxt.done > 0
+            zeros = jnp.zeros_like(done)
+            truncated = (nxt.info["truncation"] > 0) if "truncation" in nxt.info else zeros
+            length = s.episode_length + 1
+            if not self.self_resetting:
+                time_up = (length >= c.episode_length) & ~done
+                truncated = truncated | time_up
+                done = done | time_up
+            if not c.bootstrap_truncation:  # the horizon is part of the task: its end is terminal
+                truncated = zeros
+            terminal = done & ~truncated
+            # A self-resetting env's obs after `done` is the new episode's: bootstrap through the
+            # true successor in info["next_obs"] if the env provides it, else drop truncated rows
+            # from the critic loss.
+            next_obs = nxt.info.get("next_obs", nxt.obs)
+            weight = jnp.ones_like(done)
+            if self.self_resetting and "next_obs" not in nxt.info:
+                weight = ~truncated
+            transition = replay.Transition(
+                obs=obs, action=action, reward=nxt.reward,
+                discount=1.0 - terminal.astype(jnp.float32), weight=weight.astype(jnp.float32),
+                next_obs=next_obs,
+            )
+            valid = replay.finite_rows(transition)
+            if "valid" in nxt.info:  # the env flags transitions that are not (e.g. diverged physics)
+                valid = valid & (nxt.info["valid"] > 0)
+            buffer = self._insert(s.buffer, transition, valid)
 
-        # Episode bookkeeping; envs with non-finite transitions are reset and not counted.
-        returns = s.episode_return + nxt.reward
-        finished = done & valid
-        success = nxt.metrics["success"] if self.has_success else zeros.astype(jnp.float32)
-        success = (success > 0).astype(jnp.float32)
-        window = s.window.push(finished, success, returns)
-        extra, nxt, restart = self.hook.update(s.extra, nxt, finished, nxt.metrics, window)
-        window = jax.tree.map(
-            lambda e, w: jnp.where(restart, e, w), EpisodeWindow.empty(c.success_window), window
-        )
-        passed = sum((window.success_rate() >= t).astype(jnp.int32) for t in c.lr_thresholds)
-        level = jnp.where(restart, 0, s.lr_level)
-        level = jnp.maximum(level, jnp.where(window.full(), passed, 0))
+        with jax.named_scope("bookkeeping"):
+            # Episode bookkeeping; envs with non-finite transitions are reset and not counted.
+            returns = s.episode_return + nxt.reward
+            finished = done & valid
+            success = nxt.metrics["success"] if self.has_success else zeros.astype(jnp.float32)
+            success = (success > 0).astype(jnp.float32)
+            window = s.window.push(finished, success, returns)
+            extra, nxt, restart = self.hook.update(s.extra, nxt, finished, nxt.metrics, window)
+            window = jax.tree.map(
+                lambda e, w: jnp.where(restart, e, w), EpisodeWindow.empty(c.success_window), window
+            )
+            passed = sum((window.success_rate() >= t).astype(jnp.int32) for t in c.lr_thresholds)
+            level = jnp.where(restart, 0, s.lr_level)
+            level = jnp.maximum(level, jnp.where(window.full(), passed, 0))
 
         # Restarts (module docstring): ours for an env that does not reset itself; for one that
         # does, ours only for a broken new state, unless it flags info["valid"] (it has repaired
@@ -651,8 +659,9 @@ class Trainer:
         def updates(carry):
             # All G minibatches [G, B] in one gather (fewer, larger kernels than one per step),
             # each split over the devices along B.
-            key_sample, key_steps = jax.random.split(key_update)
-            batches = self._sample(buffer, key_sample)
+            with jax.named_scope("sample"):
+                key_sample, key_steps = jax.random.split(key_update)
+                batches = self._sample(buffer, key_sample)
             keys = jax.random.split(key_steps, c.grad_updates_per_step)
             carry, ms = jax.lax.scan(self._gradient_step, carry, (batches, keys))
             finite = jnp.all(jnp.isfinite(ms["critic_loss"])) & jnp.all(
