@@ -82,7 +82,7 @@ def trace_step(fn, fn_args, repeats: int, out_dir: str) -> dict:
     lowered = jax.jit(fn).lower(*fn_args)
     compiled = lowered.compile()
     jax.block_until_ready(compiled(*fn_args))
-    with jax.profiler.trace(out_dir, create_perfetto_trace=True):
+    with trace_split.trace(out_dir):
         t0 = time.perf_counter()
         for _ in range(repeats):
             jax.block_until_ready(compiled(*fn_args))

@@ -37,6 +37,8 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
+import sys
 import time
 
 import jax
@@ -45,6 +47,9 @@ import numpy as np
 from brax.envs.base import Env
 
 from mjxassembly.sac import SACConfig, train
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import trace_split  # noqa: E402  (benchmarks/trace_split.py)
 
 
 def _install_device_put_replicated_shim() -> bool:
@@ -101,8 +106,8 @@ def _env(name: str):
     return FirstStage(env, tables.vectors[0, 0]), env.config.max_steps
 
 
-def run_ours(env, episode_length, args) -> dict:
-    config = SACConfig(
+def _our_config(env, episode_length, args) -> SACConfig:
+    return SACConfig(
         num_envs=args.num_envs,
         num_timesteps=args.steps,
         batch_size=args.batch_size,
@@ -122,6 +127,10 @@ def run_ours(env, episode_length, args) -> dict:
         obs_dtype=args.obs_dtype,
         seed=args.seed,
     )
+
+
+def run_ours(env, episode_length, args) -> dict:
+    config = _our_config(env, episode_length, args)
     curve, clock = [], []
 
     def progress(step, metrics):
@@ -225,6 +234,10 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
+    p.add_argument("--trace", metavar="DIR",
+                   help="profile each side's (first) run into DIR/<side> and report kernel "
+                        "launches and kernel time per 1k env steps by HLO module, ours also by "
+                        "named scope of the training chunk (benchmarks/trace_split.py)")
     args = p.parse_args(argv)
     env, episode_length = _env(args.env)
     results = {
@@ -235,9 +248,14 @@ def main(argv=None):
     }
     sides = [s for s in ("ours", "brax") if args.only in (None, s)]
     runs = {side: [] for side in sides}
-    for _ in range(args.repeats):
+    for repeat in range(args.repeats):
         for side in sides:
-            runs[side].append((run_ours if side == "ours" else run_brax)(env, episode_length, args))
+            run = run_ours if side == "ours" else run_brax
+            if args.trace and repeat == 0:
+                with trace_split.trace(os.path.join(args.trace, side)):
+                    runs[side].append(run(env, episode_length, args))
+            else:
+                runs[side].append(run(env, episode_length, args))
     print(f"{args.env}, {args.steps} env steps, {args.num_envs} envs, "
           f"{args.grad_updates} grad steps/epoch, {args.repeats} repeats, {results['device']}")
     print(f"{'':6} {'steps/s best':>12} {'median':>8} {'CPU s/1k':>9} {'final eval':>11}  "
@@ -262,10 +280,53 @@ def main(argv=None):
         results["speedup_best_steps_per_second"] = ratio
         results["speedup_cpu_time"] = cpu_ratio
         print(f"speed-up (ours / brax): {ratio:.2f}x by best steps/s, {cpu_ratio:.2f}x by CPU time")
+    if args.trace:
+        results["trace"] = _trace_report(env, episode_length, args, sides)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
     return results
+
+
+def _trace_report(env, episode_length, args, sides) -> dict:
+    """Kernel launches / ms per 1k env steps of each side's traced run, by HLO module (the
+    three costliest printed), and ours by named scope of its training chunk."""
+    from mjxassembly.sac.train import get_trainer
+
+    per_1k = 1000.0 / args.steps
+    report = {}
+    for side in sides:
+        events, path = trace_split.load_events(os.path.join(args.trace, side))
+        mods = {m: {"launches_per_1k": r["launches"] * per_1k, "kernel_ms_per_1k": r["kernel_ms"] * per_1k}
+                for m, r in trace_split.modules(events).items()}
+        total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
+        report[side] = {"trace": path, "total": total, "modules": mods}
+        print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
+              f"{total['kernel_ms_per_1k']:.1f} kernel ms per 1k env steps; costliest modules: "
+              + ", ".join(f"{m} {r['kernel_ms_per_1k']:.1f} ms / {r['launches_per_1k']:.0f}"
+                          for m, r in list(mods.items())[:3]))
+        if side == "ours":
+            trainer = get_trainer(env, _our_config(env, episode_length, args))
+            scopes = ("act", "env_step", "insert", "bookkeeping", "sample", "critic_update",
+                      "actor_update", "alpha_update", "target_update")
+            # Chunks of different lengths share the module name (and their ops' names), so
+            # the trace cannot tell them apart: one split over all of them.
+            texts = {}
+            for compiled in trainer._compiled.values():
+                text = compiled.as_text()
+                texts.setdefault(trace_split.module_name(text), text)
+            for module, text in texts.items():
+                ops = trace_split.kernel_events(events, module)
+                if not ops:
+                    continue
+                table = trace_split.scope_table(ops, trace_split.op_scopes(text, scopes), 1, 0.0)
+                report[side].setdefault("chunk_scopes", {})[module] = {
+                    k: {"launches_per_1k": r["launches"] * per_1k, "kernel_ms_per_1k": r["kernel_ms"] * per_1k}
+                    for k, r in table["scopes"].items()}
+                print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
+                    f"{k} {r['kernel_ms'] * per_1k:.1f} / {r['launches'] * per_1k:.0f}"
+                    for k, r in table["scopes"].items()))
+    return report
 
 
 if __name__ == "__main__":

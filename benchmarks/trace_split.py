@@ -130,6 +130,17 @@ def top_ops(op_ms, scope: str, n: int = 8) -> list:
     return [[name, t] for name, t in rows[:n]]
 
 
+def trace(out_dir: str):
+    """``jax.profiler.trace`` into ``out_dir`` with a Perfetto JSON and without the Python
+    tracer (its events of tracing and compiling fill the JSON's 1M-event cap before the
+    program's ops)."""
+    import jax
+
+    options = jax.profiler.ProfileOptions()
+    options.python_tracer_level = 0
+    return jax.profiler.trace(out_dir, create_perfetto_trace=True, profiler_options=options)
+
+
 def load_events(out_dir: str) -> tuple[list, str]:
     """``(trace events, path)`` of the newest ``perfetto_trace.json.gz`` under ``out_dir``
     (``jax.profiler.trace(out_dir, create_perfetto_trace=True)``)."""
