@@ -62,6 +62,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="observation encoding: 'thesis' = Eq. 3-5 as printed; 'task' (default) "
                         "= tanh-scaled relative positions, orientations against the suction "
                         "frames (see InstallationConfig.observation)")
+    p.add_argument("--frame", choices=("world", "tool"), default="world",
+                   help="axes of UR5e-1's action twist and of the observed relative positions: "
+                        "'world' (default, the thesis) or 'tool' (the suction tool's own; see "
+                        "InstallationConfig.frame)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -115,6 +119,7 @@ def _build_env(args, sac: SACConfig):
         engine=args.engine, reward=args.reward,
         shuffle_connectors=getattr(args, "shuffle_connectors", "on") == "on",
         observation=getattr(args, "observation", "task"),
+        frame=getattr(args, "frame", "world"),
     ))
     if env.observation_size != 234 or env.action_size != 6:
         raise RuntimeError(

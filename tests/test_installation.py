@@ -174,11 +174,44 @@ def test_thesis_observation_decodes_like_the_task_one(env, fns):
     np.testing.assert_allclose(rot_b, rot_a, atol=1e-4)
 
 
+def test_tool_frame_reads_and_moves_in_the_tool_axes(env, fns):
+    # frame="tool": the observation's relative positions are R_tool^T (p - p_tool), decoded back
+    # to the same world poses as the world-frame env's, and a tool-frame twist a moves the arm
+    # exactly as the world-frame twist R_tool a does.
+    tool = InstallationEnv(InstallationConfig(engine="c", frame="tool"), mj_model=env.mj_model)
+    reset, step = fns
+    state = reset(_keys(2), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    keys = _keys(6)
+    obs_world = jax.jit(jax.vmap(env.observe))(state.data, state.task.episode, keys)
+    obs_tool = jax.jit(jax.vmap(tool.observe))(state.data, state.task.episode, keys)
+    pos_w, rot_w = env.decode_observation(np.asarray(obs_world))
+    pos_t, rot_t = tool.decode_observation(np.asarray(obs_tool))
+    np.testing.assert_allclose(pos_t, pos_w, atol=1e-4)
+    np.testing.assert_allclose(rot_t, rot_w, atol=1e-4)
+    r_tool = np.asarray(state.data.site_xmat)[:, env._geo.tool_site]
+    rel = pos_w[:, 1:] @ r_tool  # [B, 38, 3] in tool axes
+    np.testing.assert_allclose(np.asarray(obs_tool).reshape(B, 39, 6)[:, 1:, :3],
+                               np.tanh(rel / env.config.relative_scale), atol=1e-5)
+    assert not np.allclose(np.asarray(obs_tool), np.asarray(obs_world), atol=1e-2)
+
+    a_tool = np.array([0.3, -0.2, 0.5, 0.1, 0.0, -0.2], np.float32)
+    a_world = np.concatenate([r_tool @ a_tool[:3], r_tool @ a_tool[3:]], axis=1).astype(np.float32)
+    nxt_tool = jax.jit(jax.vmap(tool.step))(state, jnp.tile(jnp.asarray(a_tool), (B, 1)))
+    nxt_world = step(state, jnp.asarray(a_world))
+    moved = np.asarray(nxt_world.task.episode.q_cmd) - np.asarray(state.task.episode.q_cmd)
+    assert np.all(np.abs(moved).max(axis=1) > 1e-3)  # the arm does move
+    np.testing.assert_allclose(np.asarray(nxt_tool.task.episode.q_cmd),
+                               np.asarray(nxt_world.task.episode.q_cmd), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(nxt_tool.data.qpos), np.asarray(nxt_world.data.qpos), atol=1e-5)
+
+
 def test_bad_inputs_raise(env):
     with pytest.raises(ValueError, match="curriculum must have shape"):
         env.reset(jax.random.PRNGKey(0), jnp.zeros(10))
     with pytest.raises(ValueError, match="observation must be one of"):
         InstallationConfig(observation="raw")
+    with pytest.raises(ValueError, match="frame must be one of"):
+        InstallationConfig(frame="base")
     with pytest.raises(ValueError, match="relative_scale"):
         InstallationConfig(relative_scale=0.0)
     with pytest.raises(ValueError, match="reward must be one of"):

@@ -105,6 +105,7 @@ REWARDS = ("r1", "r2", "r3")
 
 
 OBSERVATIONS = ("task", "thesis")
+FRAMES = ("world", "tool")
 """Observation encodings of :class:`InstallationConfig` ``observation``."""
 
 _HALF_TURN_X = np.diag([1.0, -1.0, -1.0])
@@ -166,6 +167,13 @@ class InstallationConfig:
     about 0.01 (reach range 3.3 x 2.4 x 1.4 m), and seven Euler columns sat on +-pi (a cup
     facing a connector is a half turn from the connector's outward frame) and flipped sign
     under tiny rotations."""
+    frame: str = "world"
+    """Axes of UR5e-1's action twist and of the observation's relative positions (rows 1-38).
+    ``"world"`` (the thesis): the robot base's. ``"tool"``: the suction tool's own (x, y, z;
+    +z out of the cup), the twist applied about the tool centre in those axes and each
+    relative position read as ``R_tool^T (p - p_tool)``. Then the picture around a handling
+    point is the same for every hardware, whichever way its connectors face (the thesis
+    blamed the ramp's failure in Task 2 on its connector directions, Sec. 4.4)."""
     relative_scale: float = 0.25
     """Scale ``s`` [m] of ``tanh(rel / s)`` in the ``"task"`` observation: slope 1/s at 0 (a
     3 cm offset reads 0.12), 0.96 at 0.5 m, so far points (UR5e-2's joints) stay inside
@@ -231,6 +239,8 @@ class InstallationConfig:
             raise ValueError(f"fuse_draw_check must be None or a bool, got {self.fuse_draw_check!r}")
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {FRAMES}, got {self.frame!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -981,6 +991,8 @@ class InstallationEnv(Env):
         mid = jnp.asarray(geo.reach_mid, jnp.float32)
         rng = jnp.asarray(geo.reach_range, jnp.float32)
         rel = data.site_xpos[ids] - p_tool
+        if self.config.frame == "tool":
+            rel = rel @ r_tool  # R_tool^T (p - p_tool) per row
         r_sites = data.site_xmat[ids]
         if self.config.observation == "thesis":
             rel_pos = task.normalize_relative(rel, rng)
@@ -1003,7 +1015,7 @@ class InstallationEnv(Env):
             obs: [..., 234] observations.
         Returns:
             ``(pos, rot)``: [..., 39, 3] positions [m] (row 0 the tool in the world, rows 1-38
-            relative to it in world axes) and [..., 39, 3, 3] rotations (row 0 ``R_tool``, rows
+            relative to it in world axes, whatever ``frame``) and [..., 39, 3, 3] rotations (row 0 ``R_tool``, rows
             1-38 ``R_tool^T R_site`` of the sites themselves). Positions clipped by the encoding
             (``"thesis"``) or beyond float32's tanh resolution (``"task"``, about 2 m) do not
             come back.
@@ -1021,6 +1033,8 @@ class InstallationEnv(Env):
             pos[..., 1:, :] = np.arctanh(np.clip(rows[..., 1:, :3], -1 + 1e-7, 1 - 1e-7)) * self.config.relative_scale
             rot[..., 0, :, :] = _HALF_TURN_X @ rot[..., 0, :, :]
             rot[..., -N_CONNECTORS:, :, :] = rot[..., -N_CONNECTORS:, :, :] @ _HALF_TURN_X
+        if self.config.frame == "tool":  # back to world axes: R_tool (R_tool^T rel)
+            pos[..., 1:, :] = np.einsum("...ij,...nj->...ni", rot[..., 0, :, :], pos[..., 1:, :])
         return pos, rot
 
     # --- reset -----------------------------------------------------------------------------
@@ -1119,6 +1133,9 @@ class InstallationEnv(Env):
         with jax.named_scope("arm_ik"):
             # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
             twist1 = jnp.concatenate([action[:3] * cfg.max_linear_speed, action[3:] * cfg.max_angular_speed])
+            if cfg.frame == "tool":  # tool axes -> world axes, about the tool centre either way
+                r_tool = state.data.site_xmat[geo.tool_site]
+                twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
             q1, q2 = ep.q_cmd[:6], ep.q_cmd[6:]
             # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
             step_n = ep.step + 1
