@@ -943,6 +943,12 @@ class CurriculumConfig:
             the current stage's window.
         spare_stages: stage slots reserved in the compiled tables for stall insertions (a run
             can insert at most this many stages without recompiling).
+        new_task_explore: a top task that enters after the first stage plays uniformly random
+            actions until it has this many successes (0: off; see
+            :meth:`CurriculumHook.explore`), the exploration a run's first task gets before
+            ``learning_starts``. Without it a policy trained on the earlier tasks applies their
+            habit to the new one: in Task 2 it drove the cup into the sill in all 1,602 ramp
+            episodes of stage 6 (benchmarks/RESULTS.md).
     """
 
     success_threshold: float = 0.9
@@ -951,6 +957,7 @@ class CurriculumConfig:
     new_task_fraction: float = 0.6
     replay_fraction: float = 0.2
     spare_stages: int = 8
+    new_task_explore: int = 10
 
     def __post_init__(self):
         if not 0.0 < self.success_threshold <= 1.0:
@@ -962,8 +969,10 @@ class CurriculumConfig:
             raise ValueError(f"new_task_fraction must be in [0, 1], got {self.new_task_fraction}")
         if not 0.0 <= self.replay_fraction < 1.0:
             raise ValueError(f"replay_fraction must be in [0, 1), got {self.replay_fraction}")
-        if not isinstance(self.spare_stages, int) or self.spare_stages < 0:
-            raise ValueError(f"spare_stages must be an int >= 0, got {self.spare_stages!r}")
+        for name in ("spare_stages", "new_task_explore"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an int >= 0, got {value!r}")
 
 
 @flax.struct.dataclass
@@ -1282,6 +1291,16 @@ def metrics(tables: CurriculumTables, state: CurriculumState, hardware: Sequence
     return out
 
 
+def explore_mask(tables: CurriculumTables, state: CurriculumState, successes: int) -> jax.Array | None:
+    """Envs (bool ``[N]``) playing a top task absent from the first stage that has fewer than
+    ``successes`` recorded successes (None if ``successes`` is 0)."""
+    if successes <= 0:
+        return None
+    late = ~tables.active[0]
+    need = late & (state.task_successes < successes)
+    return need[jnp.clip(state.env_task, 0, need.shape[0] - 1)] & (state.env_task >= 0)
+
+
 def shift_for_insertion(state: CurriculumState, index: int) -> CurriculumState:
     """State after a stage was inserted at ``index`` (the current stage): the run continues in
     the inserted stage with an empty window; assignments to stages at or after ``index``
@@ -1399,8 +1418,18 @@ class CurriculumHook:
             env_state = jax.tree.map(where, fresh, env_state)
         return CurriculumCarry(extra.tables, state, vectors, key), env_state, advanced
 
+    def explore(self, extra: CurriculumCarry) -> jax.Array | None:
+        """Envs (bool ``[N]``) whose running episode plays a top task that entered after the
+        first stage and has fewer than ``config.new_task_explore`` successes so far: the trainer
+        gives them uniformly random actions (``EpisodeHook.explore``). None when off."""
+        return explore_mask(extra.tables, extra.state, self.config.new_task_explore)
+
     def metrics(self, extra: CurriculumCarry) -> dict[str, jax.Array]:
-        return metrics(extra.tables, extra.state, self.hardware, self.causes)
+        out = metrics(extra.tables, extra.state, self.hardware, self.causes)
+        mask = self.explore(extra)
+        if mask is not None:
+            out["exploring"] = jnp.mean(mask.astype(jnp.float32))
+        return out
 
     # --- host -----------------------------------------------------------------------------
 

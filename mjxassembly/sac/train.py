@@ -308,6 +308,12 @@ class EpisodeHook:
         del finished, metrics, window
         return extra, env_state, jnp.zeros((), bool)
 
+    def explore(self, extra: Any) -> jax.Array | None:
+        """Envs (bool ``[N]``) to act uniformly at random this epoch, as all do before
+        ``learning_starts`` (e.g. the episodes of a task a curriculum has just introduced);
+        None: none."""
+        return None
+
     def metrics(self, extra: Any) -> dict[str, jax.Array]:
         """Scalars to log (e.g. the current stage)."""
         del extra
@@ -580,6 +586,9 @@ class Trainer:
             policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
             random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
             explore = s.buffer.size < c.learning_starts
+            hook_explore = getattr(self.hook, "explore", lambda extra: None)(s.extra)
+            if hook_explore is not None:
+                explore = explore | hook_explore[:, None]
             action = jnp.where(explore, random_action, policy_action)
         with jax.named_scope("env_step"):
             nxt = self._vstep(s.env_state, action)
