@@ -366,6 +366,33 @@ def test_time_limit_is_terminal_without_truncation_bootstrap():
     np.testing.assert_array_equal(data.weight, np.ones(6))
 
 
+def test_hook_explore_mask_gives_those_envs_random_actions():
+    # EpisodeHook.explore: the masked env acts uniformly at random after learning_starts; the
+    # other env's action is the policy's, the same as in a run without the mask. Checked at the
+    # first policy epoch, where both runs still hold the same parameters (all data so far was
+    # random in both).
+    from mjxassembly.sac.train import EpisodeHook
+
+    class ExploreSecond(EpisodeHook):
+        def explore(self, extra):
+            return jnp.asarray([False, True])
+
+    config = SACConfig(
+        num_envs=2, num_timesteps=100, batch_size=4, hidden_sizes=(4,), buffer_size=100,
+        learning_starts=8, epochs_per_chunk=5, episode_length=1000,
+    )
+    env = SelfResettingEnv()
+    runs = []
+    for hook in (None, ExploreSecond()):
+        trainer = get_trainer(env, config, hook)
+        state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 5)
+        runs.append(np.asarray(state.buffer.data.action[:10]))
+    plain, masked = runs
+    np.testing.assert_array_equal(masked[:8], plain[:8])  # random phase: identical
+    np.testing.assert_array_equal(masked[8], plain[8])  # env 0 at epoch 4: the policy's action
+    assert not np.allclose(masked[9], plain[9])  # env 1: a uniform draw instead
+
+
 # ----- success window and LR strategy ------------------------------------------------------
 
 
