@@ -21,10 +21,11 @@ The parts use the env's private methods, so this script follows the env's struct
 
 ``--trace DIR`` also records a device profile (``jax.profiler``, with a Perfetto JSON) of
 ``--repeats`` calls of the whole step and splits its kernel time by the step's named scopes
-(`STEP_SCOPES`: ``InstallationEnv.step`` wraps its blocks in ``jax.named_scope``; the split is
-``benchmarks/trace_split.py``). Reported per call: wall ms,
-kernel ms and kernel launches per scope, and the wall time no kernel covers (launch gaps,
-host syncs of loop conditions) -- the part of the step that no isolated part shows.
+(``mjxassembly.envs.installation.STEP_SCOPES``, the step's ``jax.named_scope`` blocks; the
+split is ``benchmarks/trace_split.py``). Reported per call: wall ms, kernel ms and kernel
+launches per scope, and the wall time no kernel covers (launch gaps, host syncs of loop
+conditions) -- the part of the step that no isolated part shows. The step's program is
+compiled once for both.
 
     python benchmarks/env_profile.py --engine mjx --batch 4
     python benchmarks/env_profile.py --engine mjx --batch 1024 --only step physics_step draw_ik
@@ -51,37 +52,32 @@ import jax.numpy as jnp  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import trace_split  # noqa: E402  (benchmarks/trace_split.py)
 
-STEP_SCOPES = ("arm_ik", "draw_ik", "physics", "observe", "outcome", "settle_draws", "auto_reset")
-"""The ``jax.named_scope`` blocks of ``InstallationEnv.step``, in order."""
+from mjxassembly.envs.installation import STEP_SCOPES  # noqa: E402
 
 PARTS = ("step", "reset", "physics_step", "physics_with_draws", "physics_forward", "draw_ik",
          "fresh_draw", "candidate_full_ik", "observe", "velocity_ik")
 
 
 def measure(fn, args, repeats):
-    """``(lower s, compile s, StableHLO lines, best run s, output)`` of ``jit(fn)(*args)``."""
+    """``(lower s, compile s, StableHLO lines, best run s, compiled)`` of ``jit(fn)(*args)``."""
     t0 = time.perf_counter()
     lowered = jax.jit(fn).lower(*args)
     t1 = time.perf_counter()
     lines = lowered.as_text().count("\n")
     compiled = lowered.compile()
     t2 = time.perf_counter()
-    out = compiled(*args)
-    jax.block_until_ready(out)
+    jax.block_until_ready(compiled(*args))
     best = float("inf")
     for _ in range(repeats):
         t = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         best = min(best, time.perf_counter() - t)
-    return t1 - t0, t2 - t1, lines, best, out
+    return t1 - t0, t2 - t1, lines, best, compiled
 
 
-def trace_step(fn, fn_args, repeats: int, out_dir: str) -> dict:
-    """Profile ``repeats`` calls of ``jit(fn)(*fn_args)`` into ``out_dir`` and split them with
-    `scope_table`."""
-    lowered = jax.jit(fn).lower(*fn_args)
-    compiled = lowered.compile()
-    jax.block_until_ready(compiled(*fn_args))
+def trace_step(compiled, fn_args, repeats: int, out_dir: str) -> dict:
+    """Profile ``repeats`` calls of the warmed-up ``compiled(*fn_args)`` into ``out_dir`` and
+    split them by `STEP_SCOPES` (`trace_split.split`)."""
     with trace_split.trace(out_dir):
         t0 = time.perf_counter()
         for _ in range(repeats):
@@ -135,19 +131,23 @@ def main(argv=None) -> int:
     env = InstallationEnv(InstallationConfig(engine=args.engine))
     keys = jax.random.split(jax.random.PRNGKey(0), args.batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
-    rows = []
+    rows, compiled = [], {}
     print(f"{'part':18} {'lower s':>8} {'compile s':>10} {'HLO lines':>10} {'run ms':>9}")
-    for name, (fn, fn_args) in parts(env, state, keys).items():
+    programs = parts(env, state, keys)
+    for name, (fn, fn_args) in programs.items():
         if args.only and name not in args.only:
             continue
-        lower_s, compile_s, lines, run_s, _ = measure(fn, fn_args, args.repeats)
+        lower_s, compile_s, lines, run_s, compiled[name] = measure(fn, fn_args, args.repeats)
         rows.append({"part": name, "lower_s": lower_s, "compile_s": compile_s,
                      "stablehlo_lines": lines, "run_ms": 1e3 * run_s})
         print(f"{name:18} {lower_s:8.2f} {compile_s:10.2f} {lines:10d} {1e3 * run_s:9.2f}", flush=True)
     traced = None
     if args.trace:
-        fn, fn_args = parts(env, state, keys)["step"]
-        traced = trace_step(fn, fn_args, args.repeats, args.trace)
+        fn, fn_args = programs["step"]
+        if "step" not in compiled:
+            compiled["step"] = jax.jit(fn).lower(*fn_args).compile()
+            jax.block_until_ready(compiled["step"](*fn_args))
+        traced = trace_step(compiled["step"], fn_args, args.repeats, args.trace)
         print(f"\nstep trace ({traced['calls']} calls): wall {traced['wall_ms']:.2f} ms, kernels "
               f"{traced['kernel_ms']:.2f} ms, not covered by a kernel {traced['uncovered_ms']:.2f} ms per call")
         print(f"{'scope':14} {'kernel ms':>10} {'launches':>9}")

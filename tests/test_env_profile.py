@@ -1,27 +1,13 @@
 """benchmarks/trace_split.py (env_profile.py --trace, sac_vs_brax.py --trace): HLO ops mapped to
 named scopes, nested host events counted once."""
 
-import importlib.util
-import pathlib
-import sys
-
 import jax
 import jax.numpy as jnp
 import pytest
+from script_modules import load
 
-_BENCH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
-sys.path.insert(0, str(_BENCH))  # env_profile.py imports its sibling trace_split.py
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-env_profile = _load("env_profile")
-trace_split = _load("trace_split")
+env_profile = load("benchmarks/env_profile.py")
+trace_split = load("benchmarks/trace_split.py")
 
 
 def test_leaves_drop_an_event_that_encloses_others():
@@ -41,8 +27,10 @@ def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
             z = jnp.cumsum(y, 0) * 2.0
         return jnp.tanh(z) + 1.0
 
-    x = jnp.ones((256, 256))
-    out = env_profile.trace_step(jax.vmap(f), (x[None],), 3, str(tmp_path))
+    x = jnp.ones((256, 256))[None]
+    compiled = jax.jit(jax.vmap(f)).lower(x).compile()
+    jax.block_until_ready(compiled(x))
+    out = env_profile.trace_step(compiled, (x,), 3, str(tmp_path))
     assert out["calls"] == 3 and out["kernel_ms"] > 0
     assert out["wall_ms"] >= out["kernel_ms"] * 0.5  # kernels overlap threads at most a little
     # the matrix product is the costliest op and lies in the physics scope

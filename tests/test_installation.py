@@ -15,7 +15,7 @@ import pytest
 
 from mjxassembly import kinematics
 from mjxassembly.envs import installation_task as task
-from mjxassembly.envs.installation import InstallationConfig, InstallationEnv, make_gymnasium_env
+from mjxassembly.envs.installation import STEP_SCOPES, InstallationConfig, InstallationEnv, make_gymnasium_env
 from mjxassembly.envs.installation_task import FailureCause
 
 B = 4
@@ -156,22 +156,30 @@ def test_observation_decodes_to_the_physics_state(env, fns):
     assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
 
 
+def _observed_alike(env, other, reset, seed, key_seed):
+    """A default-curriculum reset state observed by ``env`` and ``other`` (same shuffle keys),
+    after checking that both observations decode to the same poses. Returns ``(state,
+    (obs_env, pos_env), (obs_other, pos_other))``."""
+    state = reset(_keys(seed), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    keys = _keys(key_seed)
+    out = []
+    for e in (env, other):
+        obs = np.asarray(jax.jit(jax.vmap(e.observe))(state.data, state.task.episode, keys))
+        out.append((obs, *e.decode_observation(obs)))
+    (obs_a, pos_a, rot_a), (obs_b, pos_b, rot_b) = out
+    np.testing.assert_allclose(pos_b, pos_a, atol=1e-4)
+    np.testing.assert_allclose(rot_b, rot_a, atol=1e-4)
+    return state, (obs_a, pos_a), (obs_b, pos_b)
+
+
 def test_thesis_observation_decodes_like_the_task_one(env, fns):
     # The same physics state and shuffle key observed with the "thesis" encoding (Eq. 3-5 as
     # printed) decodes to the same poses as the default "task" encoding, so both branches of
     # observe/decode_observation invert each other (checked below: no position of this state
     # reaches the thesis encoding's [-1, 1] clip, which would not decode back).
     thesis = InstallationEnv(InstallationConfig(engine="c", observation="thesis"), mj_model=env.mj_model)
-    reset, _ = fns
-    state = reset(_keys(1), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
-    keys = _keys(5)
-    obs_task = jax.jit(jax.vmap(env.observe))(state.data, state.task.episode, keys)
-    obs_thesis = jax.jit(jax.vmap(thesis.observe))(state.data, state.task.episode, keys)
-    assert np.all(np.abs(np.asarray(obs_thesis).reshape(B, 39, 6)[..., :3]) < 1.0)  # nothing clipped
-    pos_a, rot_a = env.decode_observation(np.asarray(obs_task))
-    pos_b, rot_b = thesis.decode_observation(np.asarray(obs_thesis))
-    np.testing.assert_allclose(pos_b, pos_a, atol=1e-4)
-    np.testing.assert_allclose(rot_b, rot_a, atol=1e-4)
+    _, _, (obs_thesis, _) = _observed_alike(env, thesis, fns[0], 1, 5)
+    assert np.all(np.abs(obs_thesis.reshape(B, 39, 6)[..., :3]) < 1.0)  # nothing clipped
 
 
 def test_tool_frame_reads_and_moves_in_the_tool_axes(env, fns):
@@ -180,19 +188,12 @@ def test_tool_frame_reads_and_moves_in_the_tool_axes(env, fns):
     # exactly as the world-frame twist R_tool a does.
     tool = InstallationEnv(InstallationConfig(engine="c", frame="tool"), mj_model=env.mj_model)
     reset, step = fns
-    state = reset(_keys(2), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
-    keys = _keys(6)
-    obs_world = jax.jit(jax.vmap(env.observe))(state.data, state.task.episode, keys)
-    obs_tool = jax.jit(jax.vmap(tool.observe))(state.data, state.task.episode, keys)
-    pos_w, rot_w = env.decode_observation(np.asarray(obs_world))
-    pos_t, rot_t = tool.decode_observation(np.asarray(obs_tool))
-    np.testing.assert_allclose(pos_t, pos_w, atol=1e-4)
-    np.testing.assert_allclose(rot_t, rot_w, atol=1e-4)
+    state, (obs_world, pos_w), (obs_tool, _) = _observed_alike(env, tool, reset, 2, 6)
     r_tool = np.asarray(state.data.site_xmat)[:, env._geo.tool_site]
     rel = pos_w[:, 1:] @ r_tool  # [B, 38, 3] in tool axes
-    np.testing.assert_allclose(np.asarray(obs_tool).reshape(B, 39, 6)[:, 1:, :3],
+    np.testing.assert_allclose(obs_tool.reshape(B, 39, 6)[:, 1:, :3],
                                np.tanh(rel / env.config.relative_scale), atol=1e-5)
-    assert not np.allclose(np.asarray(obs_tool), np.asarray(obs_world), atol=1e-2)
+    assert not np.allclose(obs_tool, obs_world, atol=1e-2)
 
     a_tool = np.array([0.3, -0.2, 0.5, 0.1, 0.0, -0.2], np.float32)
     a_world = np.concatenate([r_tool @ a_tool[:3], r_tool @ a_tool[3:]], axis=1).astype(np.float32)
@@ -203,6 +204,16 @@ def test_tool_frame_reads_and_moves_in_the_tool_axes(env, fns):
     np.testing.assert_allclose(np.asarray(nxt_tool.task.episode.q_cmd),
                                np.asarray(nxt_world.task.episode.q_cmd), atol=1e-5)
     np.testing.assert_allclose(np.asarray(nxt_tool.data.qpos), np.asarray(nxt_world.data.qpos), atol=1e-5)
+
+
+def test_step_scopes_name_the_blocks_of_the_step(env, fns):
+    # STEP_SCOPES (what benchmarks/env_profile.py --trace splits the step by) are the step's
+    # named scopes: each appears in the lowered step's debug locations.
+    reset, step = fns
+    state = reset(_keys(), _curricula(ramp={}))
+    text = step.lower(state, jnp.zeros((B, 6))).as_text(debug_info=True)
+    for scope in STEP_SCOPES:
+        assert f"/{scope}/" in text or f"({scope})/" in text, scope
 
 
 def test_bad_inputs_raise(env):

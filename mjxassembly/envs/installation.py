@@ -105,8 +105,14 @@ REWARDS = ("r1", "r2", "r3")
 
 
 OBSERVATIONS = ("task", "thesis")
-FRAMES = ("world", "tool")
 """Observation encodings of :class:`InstallationConfig` ``observation``."""
+
+FRAMES = ("world", "tool")
+"""Axes of the action twist and relative positions, :class:`InstallationConfig` ``frame``."""
+
+STEP_SCOPES = ("arm_ik", "draw_ik", "physics", "observe", "outcome", "settle_draws", "auto_reset")
+"""The ``jax.named_scope`` blocks of :meth:`InstallationEnv.step`, in order (what a profile of
+the step is split by, ``benchmarks/env_profile.py --trace``)."""
 
 _HALF_TURN_X = np.diag([1.0, -1.0, -1.0])
 """Rx(pi): turns a frame whose +z points out of a surface into the frame of a tool facing it
@@ -1015,8 +1021,8 @@ class InstallationEnv(Env):
             obs: [..., 234] observations.
         Returns:
             ``(pos, rot)``: [..., 39, 3] positions [m] (row 0 the tool in the world, rows 1-38
-            relative to it in world axes, whatever ``frame``) and [..., 39, 3, 3] rotations (row 0 ``R_tool``, rows
-            1-38 ``R_tool^T R_site`` of the sites themselves). Positions clipped by the encoding
+            relative to it in world axes, whatever ``frame``) and [..., 39, 3, 3] rotations
+            (row 0 ``R_tool``, rows 1-38 ``R_tool^T R_site`` of the sites themselves). Positions clipped by the encoding
             (``"thesis"``) or beyond float32's tanh resolution (``"task"``, about 2 m) do not
             come back.
         """
@@ -1162,8 +1168,8 @@ class InstallationEnv(Env):
                 data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
                 draws_data = jax.vmap(self._forward)(draws)
 
+        # Outcome of the transition.
         with jax.named_scope("observe"):
-            # Outcome of the transition.
             obs_next = self.observe(data, ep, key_obs)
         with jax.named_scope("outcome"):
             tool_pos = data.site_xpos[geo.tool_site]
@@ -1186,8 +1192,8 @@ class InstallationEnv(Env):
             reward = jnp.where(diverged, 0.0, reward)
             ret = ep.ret + reward
 
+        # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
         with jax.named_scope("settle_draws"):
-            # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
             cand, cand_rejections, cand_valid, draws = self._settle_draws(
                 draws, decided, draw_ok, draws_data, key_cand, state.info["curriculum"])
         with jax.named_scope("auto_reset"):
