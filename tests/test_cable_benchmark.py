@@ -1,17 +1,13 @@
 """The random-path statistics of benchmarks/cable_throughput.py (NaN count, drag/clip split)."""
 
-import importlib.util
-import pathlib
 from types import SimpleNamespace
 
 import numpy as np
+from script_modules import load
 
 from mjxassembly.envs import cable_scene
 
-_SPEC = importlib.util.spec_from_file_location(
-    "cable_throughput", pathlib.Path(__file__).resolve().parent.parent / "benchmarks" / "cable_throughput.py")
-cable_throughput = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(cable_throughput)
+cable_throughput = load("benchmarks/cable_throughput.py")
 
 
 def test_random_path_stats_split_drag_and_clip_samples_and_count_failures():

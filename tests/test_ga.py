@@ -473,13 +473,9 @@ def test_table_i_taught_paths_match_the_cable_scene():
 
 
 def test_evolve_cli_runs_resumes_and_writes_outputs(tmp_path):
-    import importlib.util
-    import pathlib
+    from script_modules import load
 
-    spec = importlib.util.spec_from_file_location(
-        "evolve_cli", pathlib.Path(__file__).resolve().parent.parent / "evolve.py")
-    evolve = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(evolve)
+    evolve = load("evolve.py")
 
     mem = tmp_path / "run"
     common = ["--no-progress", "--n-paths", "2"]

@@ -1,28 +1,15 @@
 """Pure helpers of the issue-5 training benchmarks (benchmarks/sac_run.py, curriculum_task1.py,
 network_sizes.py): run-length rounding, threshold crossings, seed statistics, stage entries."""
 
-import importlib.util
 import math
-import pathlib
-import sys
 
 import numpy as np
 import pytest
+from script_modules import load
 
-_BENCH = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
-sys.path.insert(0, str(_BENCH))  # the scripts import their sibling sac_run.py
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, _BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-sac_run = _load("sac_run")
-curriculum_task1 = _load("curriculum_task1")
-network_sizes = _load("network_sizes")
+sac_run = load("benchmarks/sac_run.py")
+curriculum_task1 = load("benchmarks/curriculum_task1.py")
+network_sizes = load("benchmarks/network_sizes.py")
 
 
 def test_sac_config_rounds_the_run_up_to_whole_chunks():

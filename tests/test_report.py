@@ -98,10 +98,12 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
     # the same flags give the same SAC, apart from the benchmark's whole-chunk rounding and
     # its 10 evaluations.
     sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import sac_run
     import train as train_script
+    from script_modules import load
+
     from mjxassembly.sac import presets
+
+    sac_run = load("benchmarks/sac_run.py")
 
     args = train_script._parser().parse_args(["--steps", "4000", "--num-envs", "4", "--lr", "1e-3",
                                               "--hidden", "64", "64"])
