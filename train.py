@@ -93,12 +93,13 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         ("batch_size", "batch_size"), ("hidden", "hidden_sizes"), ("lr", "learning_rate"),
         ("tau", "tau"), ("init_alpha", "init_alpha"), ("buffer_size", "buffer_size"),
         ("learning_starts", "learning_starts"), ("eval_interval", "eval_interval"),
+        ("grad_updates", "grad_updates_per_step"),
     ) if getattr(args, flag) is not None}
     if args.bootstrap_truncation is not None:
         given["bootstrap_truncation"] = args.bootstrap_truncation == "on"
     return presets.sac_config(
         presets.PRESETS[env_name], device, args.steps, num_envs=args.num_envs,
-        grad_updates=args.grad_updates, target_entropy=args.target_entropy,
+        target_entropy=args.target_entropy,
         obs_dtype=args.obs_dtype, checkpoint_interval=args.checkpoint_interval, seed=args.seed,
         **given,
     )

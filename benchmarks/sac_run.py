@@ -59,10 +59,11 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     """
     from mjxassembly.sac import presets
 
+    given = {} if grad_updates is None else {"grad_updates_per_step": grad_updates}
     return presets.sac_config(
-        presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs,
-        grad_updates=grad_updates, reports=reports, evaluations=10, whole_chunks=True,
-        hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
+        presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs, reports=reports,
+        evaluations=10, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
+        **given,
     )
 
 

@@ -35,6 +35,7 @@ vector) with the env's own 100-step limit.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import os
@@ -251,10 +252,8 @@ def main(argv=None):
     for repeat in range(args.repeats):
         for side in sides:
             run = run_ours if side == "ours" else run_brax
-            if args.trace and repeat == 0:
-                with trace_split.trace(os.path.join(args.trace, side)):
-                    runs[side].append(run(env, episode_length, args))
-            else:
+            traced = args.trace and repeat == 0
+            with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
                 runs[side].append(run(env, episode_length, args))
     print(f"{args.env}, {args.steps} env steps, {args.num_envs} envs, "
           f"{args.grad_updates} grad steps/epoch, {args.repeats} repeats, {results['device']}")
@@ -291,14 +290,16 @@ def main(argv=None):
 def _trace_report(env, episode_length, args, sides) -> dict:
     """Kernel launches / ms per 1k env steps of each side's traced run, by HLO module (the
     three costliest printed), and ours by named scope of its training chunk."""
-    from mjxassembly.sac.train import get_trainer
+    from mjxassembly.sac.train import EPOCH_SCOPES, get_trainer
 
-    per_1k = 1000.0 / args.steps
+    def per_1k(row):  # a run's launches / kernel ms -> per 1,000 env steps
+        return {"launches_per_1k": row["launches"] * 1000.0 / args.steps,
+                "kernel_ms_per_1k": row["kernel_ms"] * 1000.0 / args.steps}
+
     report = {}
     for side in sides:
         events, path = trace_split.load_events(os.path.join(args.trace, side))
-        mods = {m: {"launches_per_1k": r["launches"] * per_1k, "kernel_ms_per_1k": r["kernel_ms"] * per_1k}
-                for m, r in trace_split.modules(events).items()}
+        mods = {m: per_1k(r) for m, r in trace_split.modules(events).items()}
         total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
         report[side] = {"trace": path, "total": total, "modules": mods}
         print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
@@ -307,8 +308,6 @@ def _trace_report(env, episode_length, args, sides) -> dict:
                           for m, r in list(mods.items())[:3]))
         if side == "ours":
             trainer = get_trainer(env, _our_config(env, episode_length, args))
-            scopes = ("act", "env_step", "insert", "bookkeeping", "sample", "critic_update",
-                      "actor_update", "alpha_update", "target_update")
             # Chunks of different lengths share the module name (and their ops' names), so
             # the trace cannot tell them apart: one split over all of them.
             texts = {}
@@ -319,13 +318,11 @@ def _trace_report(env, episode_length, args, sides) -> dict:
                 ops = trace_split.kernel_events(events, module)
                 if not ops:
                     continue
-                table = trace_split.scope_table(ops, trace_split.op_scopes(text, scopes), 1, 0.0)
-                report[side].setdefault("chunk_scopes", {})[module] = {
-                    k: {"launches_per_1k": r["launches"] * per_1k, "kernel_ms_per_1k": r["kernel_ms"] * per_1k}
-                    for k, r in table["scopes"].items()}
+                table = trace_split.scope_table(ops, trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
+                rows = {k: per_1k(r) for k, r in table["scopes"].items()}
+                report[side].setdefault("chunk_scopes", {})[module] = rows
                 print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
-                    f"{k} {r['kernel_ms'] * per_1k:.1f} / {r['launches'] * per_1k:.0f}"
-                    for k, r in table["scopes"].items()))
+                    f"{k} {r['kernel_ms_per_1k']:.1f} / {r['launches_per_1k']:.0f}" for k, r in rows.items()))
     return report
 
 

@@ -26,20 +26,19 @@ from pathlib import Path
 HARDWARE = ("hinge_track", "operator", "ramp")
 
 
-def chunk_rates(rows: list[dict], hw: str) -> tuple[list[float], list[float], list[int]]:
-    """``(env steps, success rate of the chunk's ended episodes, episodes)`` per logged chunk
-    with at least one episode of ``hw``; the first row counts from zero."""
-    steps, rates, counts = [], [], []
-    prev_e = prev_s = 0.0
+def chunk_counts(rows: list[dict], hw: str) -> tuple[list[float], list[int], list[int]]:
+    """``(env steps, episodes, successes)`` of ``hw`` that ended within each logged chunk with
+    at least one such episode; the first row counts from zero."""
+    steps, episodes, successes = [], [], []
+    prev_e = prev_s = 0
     for r in rows:
-        e, s = float(r[f"curriculum/episodes/{hw}"]), float(r[f"curriculum/successes/{hw}"])
-        de, ds = e - prev_e, s - prev_s
-        prev_e, prev_s = e, s
-        if de > 0:
+        e, s = round(float(r[f"curriculum/episodes/{hw}"])), round(float(r[f"curriculum/successes/{hw}"]))
+        if e > prev_e:
             steps.append(float(r["step"]))
-            rates.append(ds / de)
-            counts.append(int(de))
-    return steps, rates, counts
+            episodes.append(e - prev_e)
+            successes.append(s - prev_s)
+        prev_e, prev_s = e, s
+    return steps, episodes, successes
 
 
 def read(path: str) -> list[dict]:
@@ -77,11 +76,11 @@ def main(argv=None) -> int:
         rows = read(path)
         style = styles[i % len(styles)]
         for hw in HARDWARE:
-            steps, rates, counts = chunk_rates(rows, hw)
+            steps, episodes, successes = chunk_counts(rows, hw)
             if steps:
-                ax.plot(steps, rates, style, color=colours[hw], label=f"{hw} ({label})")
-            tail = slice(-args.last, None)
-            n, k = sum(counts[tail]), sum(round(r * c) for r, c in zip(rates[tail], counts[tail]))
+                ax.plot(steps, [k / n for k, n in zip(successes, episodes)], style, color=colours[hw],
+                        label=f"{hw} ({label})")
+            n, k = sum(episodes[-args.last:]), sum(successes[-args.last:])
             print(f"{label:16} {hw:12} last {args.last} chunks: {k}/{n} successes"
                   + (f" = {k / n:.2f}" if n else ""))
         x = [float(r["step"]) for r in rows]

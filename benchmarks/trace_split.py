@@ -79,16 +79,21 @@ def op_scopes(hlo_text: str, scopes) -> dict[str, str]:
     return out
 
 
-def kernel_events(trace_events, module: str):
-    """``(name, duration us)`` of the executed ops of HLO module ``module`` in a Chrome/Perfetto
-    trace: the device's events where the trace has device processes (``/device:GPU``), else
-    the host's (XLA:CPU runs ops on host threads)."""
+def _op_events(trace_events):
+    """The executed HLO ops of a Chrome/Perfetto trace: the device's events where the trace has
+    device processes (``/device:GPU``), else the host's (XLA:CPU runs ops on host threads),
+    an enclosing event counted once through the ones it spans (`_leaves`)."""
     names = {e["pid"]: e["args"].get("name", "") for e in trace_events
              if e.get("ph") == "M" and e.get("name") == "process_name"}
-    ops = [e for e in trace_events if e.get("ph") == "X" and e.get("args", {}).get("hlo_module") == module
-           and "hlo_op" in e["args"]]
+    ops = [e for e in trace_events if e.get("ph") == "X" and "hlo_op" in e.get("args", {})]
     device = [e for e in ops if "/device:" in names.get(e["pid"], "")]
-    return [(e["args"]["hlo_op"], float(e.get("dur", 0.0))) for e in _leaves(device or ops)]
+    return _leaves(device or ops)
+
+
+def kernel_events(trace_events, module: str):
+    """``(name, duration us)`` of the executed ops of HLO module ``module`` (`_op_events`)."""
+    return [(e["args"]["hlo_op"], float(e.get("dur", 0.0))) for e in _op_events(trace_events)
+            if e["args"].get("hlo_module") == module]
 
 
 def _leaves(events):
@@ -169,14 +174,10 @@ def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dic
 
 
 def modules(trace_events) -> dict[str, dict]:
-    """Kernel launches and kernel ms of every HLO module in a trace (device events where the
-    trace has a device, else host), costliest first."""
-    names = {e["pid"]: e["args"].get("name", "") for e in trace_events
-             if e.get("ph") == "M" and e.get("name") == "process_name"}
-    ops = [e for e in trace_events if e.get("ph") == "X" and "hlo_op" in e.get("args", {})]
-    device = [e for e in ops if "/device:" in names.get(e["pid"], "")]
+    """Kernel launches and kernel ms of every HLO module in a trace (`_op_events`), costliest
+    first."""
     out = defaultdict(lambda: {"launches": 0, "kernel_ms": 0.0})
-    for e in _leaves(device or ops):
+    for e in _op_events(trace_events):
         row = out[e["args"].get("hlo_module", "?")]
         row["launches"] += 1
         row["kernel_ms"] += float(e.get("dur", 0.0)) / 1e3

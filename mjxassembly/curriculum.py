@@ -1296,9 +1296,8 @@ def explore_mask(tables: CurriculumTables, state: CurriculumState, successes: in
     ``successes`` recorded successes (None if ``successes`` is 0)."""
     if successes <= 0:
         return None
-    late = ~tables.active[0]
-    need = late & (state.task_successes < successes)
-    return need[jnp.clip(state.env_task, 0, need.shape[0] - 1)] & (state.env_task >= 0)
+    need = ~tables.active[0] & (state.task_successes < successes)  # [T]
+    return need[state.env_task]  # env_task is always a top task (init_state: 0)
 
 
 def shift_for_insertion(state: CurriculumState, index: int) -> CurriculumState:

@@ -48,17 +48,14 @@ def grad_updates(preset, num_envs: int) -> int:
     return max(1, round(preset["update_to_data"] * num_envs))
 
 
-_ratio_updates = grad_updates  # `sac_config`'s ``grad_updates`` argument shadows the name
-
-
 def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int | None = None,
-               grad_updates: int | None = None, reports: int = 20, evaluations: int = 20,
-               whole_chunks: bool = False, **overrides):
+               reports: int = 20, evaluations: int = 20, whole_chunks: bool = False, **overrides):
     """The `mjxassembly.sac.SACConfig` of ``preset`` (a mapping above) on ``device``
     (``"gpu"`` or ``"cpu"``), as ``train.py`` and the issue-5 benchmarks build it.
 
-    ``steps``, ``num_envs``, ``grad_updates``: None takes the preset's (the gradient steps at
-    its update-to-data ratio, `grad_updates`). ``reports``: about how many chunks (progress
+    ``steps``, ``num_envs``: None takes the preset's; the gradient steps per epoch follow
+    from the env count at the preset's update-to-data ratio (`grad_updates`) unless
+    ``grad_updates_per_step`` is given. ``reports``: about how many chunks (progress
     lines, CSV rows, curriculum checks) the run is split into, at most 1,000 epochs each;
     ``evaluations``: about how many deterministic evaluations it logs. ``whole_chunks`` rounds
     the run up to a multiple of the chunk (at most one chunk longer), so every chunk runs the
@@ -86,7 +83,7 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
         tau=preset["tau"], init_alpha=preset["init_alpha"],
         bootstrap_truncation=preset["bootstrap_truncation"], buffer_size=preset["buffer_size"],
         learning_starts=min(preset["learning_starts"], steps // 2),
-        grad_updates_per_step=grad_updates or _ratio_updates(preset, num_envs),
+        grad_updates_per_step=grad_updates(preset, num_envs),
         episode_length=preset["episode_length"], epochs_per_chunk=chunk,
         eval_interval=max(steps // evaluations, num_envs),
     )
@@ -97,4 +94,3 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
     if "hidden_sizes" in overrides:
         fields["hidden_sizes"] = tuple(overrides["hidden_sizes"])
     return SACConfig(**fields)
-

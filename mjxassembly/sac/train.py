@@ -402,6 +402,11 @@ SPLIT_FIELDS = ("num_envs", "buffer_size", "batch_size", "num_eval_envs")
 
 _UPDATE_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q", "target_q")
 
+EPOCH_SCOPES = ("act", "env_step", "insert", "bookkeeping", "sample", "critic_update",
+                "actor_update", "alpha_update", "target_update")
+"""The ``jax.named_scope`` blocks of a training epoch and its gradient steps (what a profile of
+the chunk is split by, ``benchmarks/sac_vs_brax.py --trace``)."""
+
 
 class Trainer:
     """The compiled pieces of SAC for one (env, config, hook); reused across seeds.
