@@ -8,7 +8,8 @@
 The run dir gets config.json, metrics.csv, TensorBoard logs (tb/), Orbax checkpoints
 (checkpoints/) and, at the end, the thesis's training plots (success rate per 100 episodes, mean
 reward, actor and critic loss) as PNGs. The physics engine follows the device (MJX on a GPU,
-MuJoCo C on a CPU) unless --engine says otherwise.
+MuJoCo C on a CPU) unless --engine says otherwise. Ctrl-C or SIGTERM ends a run after the chunk
+in progress with a checkpoint; --resume continues it exactly as if it had never stopped.
 """
 
 from __future__ import annotations
@@ -16,8 +17,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import contextlib
 import logging
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -153,6 +157,43 @@ def _default_devices(sac: SACConfig) -> int:
     return n
 
 
+class StopRequest:
+    """Set by SIGINT (Ctrl-C) or SIGTERM (``timeout``, a cluster's preemption): the run ends
+    after the chunk in progress, with a checkpoint to ``--resume`` from. A second Ctrl-C
+    stops at once (Python's KeyboardInterrupt; the last periodic checkpoint stays loadable).
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal: int | None = None
+
+    def __call__(self) -> bool:
+        return self.signal is not None
+
+    def _handle(self, signum, frame):
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal = signum
+        logging.getLogger(__name__).warning(
+            "%s: stopping after the chunk in progress, with a checkpoint (Ctrl-C again stops at "
+            "once)", signal.Signals(signum).name)
+
+    @contextlib.contextmanager
+    def installed(self):
+        """Handle the signals inside the block; the previous handlers come back after it. Off
+        the main thread (where Python cannot set handlers) the block runs without them."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
@@ -202,11 +243,13 @@ def main(argv=None) -> int:
     bar = report.ProgressBar(total=sac.num_timesteps, initial=start)
     tb = report.TensorBoardSink(run_dir / "tb")
     sinks = report.fan_out(report.CSVSink(csv_path), tb, bar)
+    stop = StopRequest()
     try:
-        _, metrics = train(
-            env, sac, progress_fn=sinks, checkpoint_dir=str(checkpoint_dir),
-            resume=resume, hook=hook, run_info={"run": env_desc}, devices=devices,
-        )
+        with stop.installed():
+            _, metrics = train(
+                env, sac, progress_fn=sinks, checkpoint_dir=str(checkpoint_dir),
+                resume=resume, hook=hook, run_info={"run": env_desc}, devices=devices, stop=stop,
+            )
     finally:
         bar.close()
         tb.close()
@@ -217,6 +260,9 @@ def main(argv=None) -> int:
         report.plot_sac_training(csv_path, run_dir, title=title)
     summary = {k: metrics[k] for k in sorted(metrics) if k.startswith("eval/")}
     summary["steps_per_second"] = metrics["steps_per_second"]
+    if metrics.get("stopped"):
+        summary["stopped_at"] = int(metrics["env_steps"])
+        summary["continue_with"] = f"python train.py --resume {run_dir}"
     print(json.dumps({"run_dir": str(run_dir), **summary}, indent=2))
     return 0
 

@@ -43,6 +43,23 @@ def test_resume_is_exact(tmp_path):
     assert _leaves_equal(straight, resumed)  # bitwise, not just close
 
 
+def test_stop_request_checkpoints_and_resume_is_exact(tmp_path):
+    # train.py's Ctrl-C / SIGTERM path: stop() asked after each chunk (500 env steps here)
+    config = pendulum_config(num_timesteps=N)
+    straight, _ = train(PENDULUM, config)
+    asked = []
+    _, metrics = train(PENDULUM, config, checkpoint_dir=str(tmp_path),
+                       stop=lambda: asked.append(1) or True)
+    assert asked == [1] and metrics["stopped"] == 1.0 and metrics["env_steps"] == N // 2
+    ckpt = SACCheckpointer(tmp_path)
+    assert ckpt.latest_step() == N // 2  # written although checkpoint_interval is 0
+    ckpt.close()
+    resumed, metrics = train(PENDULUM, config, checkpoint_dir=str(tmp_path), resume=True,
+                             stop=lambda: False)
+    assert metrics["env_steps"] == N and "stopped" not in metrics
+    assert _leaves_equal(straight, resumed)
+
+
 def test_checkpoint_holds_the_whole_training_state(tmp_path):
     config = pendulum_config(num_timesteps=N // 2)
     train(PENDULUM, config, checkpoint_dir=str(tmp_path))

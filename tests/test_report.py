@@ -1,6 +1,8 @@
 """Logging sinks, training plots and the train.py CLI."""
 
 import math
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -80,6 +82,21 @@ def test_train_cli_help():
     assert out.returncode == 0
     for flag in ("--task", "--env", "--steps", "--run-dir", "--resume", "--engine", "--num-envs"):
         assert flag in out.stdout
+
+
+def test_train_cli_stop_request_handles_sigint_and_sigterm():
+    sys.path.insert(0, str(ROOT))
+    import train as train_script
+
+    before = signal.getsignal(signal.SIGTERM)
+    stop = train_script.StopRequest()
+    with stop.installed():
+        assert not stop()
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop() and stop.signal == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C stops at once
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_train_cli_target_entropy_reaches_the_sac_config():

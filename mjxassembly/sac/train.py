@@ -832,6 +832,7 @@ def train(
     hook: EpisodeHook | None = None,
     run_info: Mapping[str, Any] | None = None,
     devices: int | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> tuple[Params, dict[str, float]]:
     """Train SAC on ``env`` for ``config.num_timesteps`` env steps (host code, not jittable).
 
@@ -848,11 +849,15 @@ def train(
         run_info: extra JSON-serialisable facts stored in each checkpoint's sidecar.
         devices: devices to split the env batch, buffer and minibatches over (the first ones of
             ``jax.devices()``); None: all. A checkpoint restores on any device count.
+        stop: asked after every chunk; True ends the run there, early, with a checkpoint (when
+            ``checkpoint_dir`` is given) from which ``resume`` continues exactly as if the run
+            had never stopped (``train.py`` sets it on SIGINT / SIGTERM).
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
         final evaluation (``eval/episode_reward``, ...) and ``steps_per_second`` (env steps per
-        second of the compiled chunks, compile time excluded; ``compile_seconds`` separately).
+        second of the compiled chunks, compile time excluded; ``compile_seconds`` separately);
+        ``stopped`` is 1.0 when ``stop`` ended the run early.
 
     Raises:
         NonFiniteError: a loss or parameter became non-finite; the last checkpoint written
@@ -949,6 +954,7 @@ def train(
                 )
                 level = int(m["training/lr_level"])
             final = epoch >= c.num_epochs
+            stopping = not final and stop is not None and stop()
             if final or (c.eval_interval and env_steps - last_eval >= c.eval_interval):
                 ev = trainer.evaluate(
                     state.actor_params, jax.random.fold_in(eval_key, eval_index), state.extra
@@ -957,12 +963,17 @@ def train(
                 eval_index += 1
                 last_eval = env_steps
             if checkpointer is not None and (
-                final or (c.checkpoint_interval and env_steps - last_ckpt >= c.checkpoint_interval)
+                final or stopping or (c.checkpoint_interval and env_steps - last_ckpt >= c.checkpoint_interval)
             ):
                 checkpointer.save(env_steps, state, sidecar(env_steps))
                 last_ckpt = env_steps
             if progress_fn is not None:
                 progress_fn(env_steps, metrics)
+            if stopping:
+                _log.info("stopped early at env step %d%s", env_steps,
+                          f"; checkpoint in {checkpoint_dir}" if checkpointer else "")
+                metrics["stopped"] = 1.0
+                break
         if "eval/episode_reward" not in metrics:  # resumed at the end: nothing left to run
             ev = trainer.evaluate(state.actor_params, eval_key, state.extra)
             metrics.update({k: float(v) for k, v in jax.device_get(ev).items()})
