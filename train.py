@@ -157,6 +157,19 @@ def _default_devices(sac: SACConfig) -> int:
     return n
 
 
+def _write_events(path: Path, history: list[dict], resumed_at: int | None) -> None:
+    """The curriculum's event log of the whole run: on a resumed run, the earlier process's
+    events up to the checkpoint, then this one's (its first event, the hook's "start", becomes
+    "resume")."""
+    events = list(history)
+    if resumed_at is not None and path.is_file():
+        earlier = [e for e in json.loads(path.read_text()) if e["env_steps"] <= resumed_at]
+        if events and events[0]["event"] == "start":
+            events[0] = {**events[0], "event": "resume"}
+        events = earlier + events
+    path.write_text(json.dumps(events, indent=2))
+
+
 class StopRequest:
     """Set by SIGINT (Ctrl-C) or SIGTERM (``timeout``, a cluster's preemption): the run ends
     after the chunk in progress, with a checkpoint to ``--resume`` from. A second Ctrl-C
@@ -241,8 +254,9 @@ def main(argv=None) -> int:
         start = ckpt.latest_step() or 0
         ckpt.close()
     bar = report.ProgressBar(total=sac.num_timesteps, initial=start)
-    tb = report.TensorBoardSink(run_dir / "tb")
-    sinks = report.fan_out(report.CSVSink(csv_path), tb, bar)
+    keep_until = start if resume else None  # a resume trains the steps after `start` again
+    tb = report.TensorBoardSink(run_dir / "tb", keep_until=keep_until)
+    sinks = report.fan_out(report.CSVSink(csv_path, keep_until=keep_until), tb, bar)
     stop = StopRequest()
     try:
         with stop.installed():
@@ -254,7 +268,7 @@ def main(argv=None) -> int:
         bar.close()
         tb.close()
         if hook is not None and getattr(hook, "history", None):
-            (run_dir / "curriculum_events.json").write_text(json.dumps(hook.history, indent=2))
+            _write_events(run_dir / "curriculum_events.json", hook.history, keep_until)
     if not args.no_plots:
         title = "Pendulum-v1" if args.env == "pendulum" else f"Installation {args.task}"
         report.plot_sac_training(csv_path, run_dir, title=title)

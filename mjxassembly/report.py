@@ -34,18 +34,33 @@ class CSVSink:
 
     A metric that first appears later (e.g. evaluation results) widens the header; the file
     is then rewritten once with the new columns, earlier rows left blank there.
+
+    An existing file is continued (a resumed run keeps its history). ``keep_until``: the step
+    the run resumes from; rows logged after it (the stretch between the last checkpoint and the
+    stop, which the resumed run trains again) are dropped, so every step appears once.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, keep_until: int | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._columns: list[str] = ["step"]
         self._rows: list[dict] = []
-        if self.path.exists():  # a resumed run keeps its history
+        if self.path.exists():
             with open(self.path, newline="") as f:
                 reader = csv.DictReader(f)
                 self._columns = list(reader.fieldnames or ["step"])
                 self._rows = list(reader)
+            if keep_until is not None:
+                kept = [r for r in self._rows if float(r["step"]) <= keep_until]
+                if len(kept) < len(self._rows):
+                    self._rows = kept
+                    self._rewrite()
+
+    def _rewrite(self) -> None:
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, self._columns)
+            writer.writeheader()
+            writer.writerows(self._rows)
 
     def __call__(self, step: int, metrics: Mapping[str, float]) -> None:
         row = {"step": int(step), **{k: float(v) for k, v in metrics.items()}}
@@ -53,22 +68,23 @@ class CSVSink:
         new = [k for k in row if k not in self._columns]
         if new or not self.path.exists():
             self._columns += new
-            with open(self.path, "w", newline="") as f:
-                writer = csv.DictWriter(f, self._columns)
-                writer.writeheader()
-                writer.writerows(self._rows)
+            self._rewrite()
         else:
             with open(self.path, "a", newline="") as f:
                 csv.DictWriter(f, self._columns).writerow(row)
 
 
 class TensorBoardSink:
-    """Writes every metric as a TensorBoard scalar (tensorboardX, imported on first use)."""
+    """Writes every metric as a TensorBoard scalar (tensorboardX, imported on first use).
 
-    def __init__(self, log_dir: str | Path):
+    ``keep_until``: as for `CSVSink`; TensorBoard hides the earlier events logged after it
+    (a purge event at the next step)."""
+
+    def __init__(self, log_dir: str | Path, keep_until: int | None = None):
         from tensorboardX import SummaryWriter
 
-        self._writer = SummaryWriter(str(log_dir))
+        purge = None if keep_until is None else int(keep_until) + 1
+        self._writer = SummaryWriter(str(log_dir), purge_step=purge)
 
     def __call__(self, step: int, metrics: Mapping[str, float]) -> None:
         for name, value in metrics.items():

@@ -1,5 +1,6 @@
 """Logging sinks, training plots and the train.py CLI."""
 
+import json
 import math
 import os
 import signal
@@ -24,6 +25,33 @@ def test_csv_sink_widens_its_header_and_survives_a_resume(tmp_path):
     assert data["step"] == [100.0, 200.0, 300.0]
     assert data["training/critic_loss"] == [2.0, 1.0, 0.5]
     assert math.isnan(data["eval/episode_reward"][0]) and data["eval/episode_reward"][1] == -150.0
+
+
+def test_a_resume_from_an_older_checkpoint_drops_the_rows_it_trains_again(tmp_path):
+    path = tmp_path / "m.csv"
+    sink = report.CSVSink(path)
+    for step in (100, 200, 300):
+        sink(step, {"training/episodes": step / 10})
+    report.CSVSink(path, keep_until=200)(300, {"training/episodes": 31.0})  # checkpoint at 200
+    data = report.read_csv(path)
+    assert data["step"] == [100.0, 200.0, 300.0] and data["training/episodes"] == [10.0, 20.0, 31.0]
+
+
+def test_train_cli_merges_the_curriculum_events_of_a_resumed_run(tmp_path):
+    sys.path.insert(0, str(ROOT))
+    import train as train_script
+
+    path = tmp_path / "curriculum_events.json"
+    first = [{"event": "start", "env_steps": 100, "stage": 0},
+             {"event": "advance", "env_steps": 300, "stage": 1},
+             {"event": "advance", "env_steps": 500, "stage": 2}]  # after the checkpoint at 400
+    train_script._write_events(path, first, None)
+    second = [{"event": "start", "env_steps": 450, "stage": 1},
+              {"event": "advance", "env_steps": 550, "stage": 2}]
+    train_script._write_events(path, second, 400)
+    events = json.loads(path.read_text())
+    assert [(e["event"], e["env_steps"]) for e in events] == [
+        ("start", 100), ("advance", 300), ("resume", 450), ("advance", 550)]
 
 
 def test_plots_like_the_thesis_figures(tmp_path):
