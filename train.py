@@ -117,15 +117,10 @@ def _build_env(args, sac: SACConfig):
         env = PendulumEnv()
         return env, None, {"env": "pendulum", "pendulum": dataclasses.asdict(env.config)}
     from mjxassembly import curriculum as cgrls
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
     from mjxassembly.envs.installation_task import FAILURE_NAMES
+    from mjxassembly.runs import installation_env
 
-    env = InstallationEnv(InstallationConfig(
-        engine=args.engine, reward=args.reward,
-        shuffle_connectors=getattr(args, "shuffle_connectors", "on") == "on",
-        observation=getattr(args, "observation", "task"),
-        frame=getattr(args, "frame", "world"),
-    ))
+    env = installation_env(vars(args))
     if env.observation_size != 234 or env.action_size != 6:
         raise RuntimeError(
             f"InstallationEnv has observation {env.observation_size} / action {env.action_size}, "

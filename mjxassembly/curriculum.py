@@ -856,6 +856,18 @@ def _midway(param: Parameter, prev: SubCurriculum, cur: SubCurriculum) -> SubCur
     return mid
 
 
+def with_insertions(curriculum: Curriculum, insertions: Sequence[int]) -> Curriculum:
+    """``curriculum`` after the stall insertions of a run (`CurriculumState.insertions`: stage
+    indices in order, -1 for free slots), e.g. to rebuild a checkpointed run's stages."""
+    for index in insertions:
+        if int(index) >= 0:
+            new = insert_intermediate(curriculum, int(index))
+            if new is None:
+                raise CurriculumError(f"recorded insertion at stage {int(index)} cannot be replayed")
+            curriculum = new
+    return curriculum
+
+
 def insert_intermediate(curriculum: Curriculum, index: int) -> Curriculum | None:
     """The curriculum with an intermediate stage inserted before stage ``index`` (0-based).
 
@@ -1443,10 +1455,7 @@ class CurriculumHook:
         state = jax.device_get(extra.state)
         done_ins = [int(i) for i in np.asarray(state.insertions) if i >= 0]
         if len(done_ins) != len(self.curriculum.stages) - len(self.original.stages):
-            cur = self.original
-            for index in done_ins:
-                cur = insert_intermediate(cur, index)
-            self.curriculum = cur
+            self.curriculum = with_insertions(self.original, done_ins)
         stage = int(state.stage)
         episodes = int(state.episodes)
         if self._last_stage is None:

@@ -4,13 +4,15 @@
   its final pose on the window frame with the PTP + LIN sequence of Fig. 13 (PTP above the
   part, LIN down, grip, LIN up, PTP above the target, LIN down, release, LIN up), as joint and
   mocap trajectories. No learning is involved: every pose is known (Sec. 3.3.2).
-* :func:`rollout_trajectory` -- a policy (or random actions) run in the screw-and-handle env.
+* :func:`rollout_trajectory` -- a policy (or random actions) run in the screw-and-handle env;
+  ``--run RUN_DIR`` takes a ``train.py`` run's trained policy (`mjxassembly.runs`).
 * :class:`SceneRenderer`, :func:`write_video` -- ``mujoco.Renderer`` frames to an MP4/GIF.
 
 Command line::
 
     python -m mjxassembly.render pickplace --out pickplace.mp4
-    python -m mjxassembly.render rollout --out rollout.mp4 --episodes 2
+    python -m mjxassembly.render rollout --out rollout.mp4 --steps 200      # random actions
+    python -m mjxassembly.render rollout --run runs/task2-20261214-1200 --hardware ramp --out ramp.mp4
 
 Rendering needs OpenGL: ``MUJOCO_GL=egl`` on a GPU machine, ``MUJOCO_GL=osmesa`` on a CPU
 (Debian/Ubuntu package ``libosmesa6``). The variable must be set before MuJoCo is imported;
@@ -211,10 +213,12 @@ def rollout_trajectory(
     policy: Callable[[jax.Array, jax.Array], jax.Array] | None = None,
     key: jax.Array | None = None,
     n_steps: int = 200,
+    curriculum: jax.Array | None = None,
 ) -> tuple[Trajectory, dict]:
     """Run ``policy(obs, key) -> action`` (None: uniform random actions) for ``n_steps``
-    control steps of one env, with its auto-reset; returns the frames (one per control step,
-    the state after each step) and per-step ``reward``, ``done`` and ``success`` arrays."""
+    control steps of one env, with its auto-reset, its episodes drawn from the ``curriculum``
+    vector (None: the env's default); returns the frames (one per control step, the state
+    after each step) and per-step ``reward``, ``done`` and ``success`` arrays."""
     key = jax.random.PRNGKey(0) if key is None else key
     if policy is None:
         policy = lambda obs, k: jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0)  # noqa: E731
@@ -226,7 +230,7 @@ def rollout_trajectory(
         return state, out
 
     key_reset, key_run = jax.random.split(key)
-    state = jax.jit(env.reset)(key_reset)
+    state = jax.jit(env.reset)(key_reset, curriculum)
     _, (qpos, mpos, mquat, reward, done, success) = jax.jit(
         lambda s, ks: jax.lax.scan(body, s, ks))(state, jax.random.split(key_run, n_steps))
     episode = np.concatenate([[0], np.cumsum(np.asarray(done)[:-1] > 0)]).astype(np.int32)
@@ -309,21 +313,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="video path (.mp4 or .gif)")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
-    parser.add_argument("--hardware", nargs="+", default=list(HARDWARE), choices=HARDWARE)
+    parser.add_argument("--hardware", nargs="+", default=list(HARDWARE), choices=HARDWARE,
+                        help="pickplace: the hardware carried; rollout --run: the first of these "
+                             "that the stage trains")
     parser.add_argument("--steps", type=int, default=200, help="rollout: control steps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--every", type=int, default=2, help="render every n-th frame")
+    parser.add_argument("--run", help="rollout: a train.py run dir whose trained policy acts "
+                        "(default: uniform random actions)")
+    parser.add_argument("--stage", default="final",
+                        help="rollout --run: curriculum stage the episodes come from (a name, "
+                             "'current' or 'final'; default final)")
+    parser.add_argument("--stochastic", action="store_true",
+                        help="rollout --run: sample actions instead of the policy's mean")
     args = parser.parse_args(argv)
 
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
     env = InstallationEnv(InstallationConfig(engine="c"))
+    policy = vector = None
+    if args.run is not None:
+        if args.what != "rollout":
+            parser.error("--run goes with rollout")
+        from mjxassembly import runs
+
+        run = runs.load_run(args.run, engine="c")
+        if run.curriculum is None:
+            parser.error(f"{args.run} did not train the installation task")
+        env = run.env
+        vectors = runs.stage_vectors(run, args.stage)
+        wanted = [h for h in args.hardware if h in vectors]
+        if not wanted:
+            parser.error(f"stage {args.stage} of {args.run} trains {', '.join(vectors)}, not "
+                         f"{', '.join(args.hardware)}")
+        vector = vectors[wanted[0]]
+        policy = (lambda obs, k: run.policy(obs, k)) if args.stochastic else (
+            lambda obs, k: run.policy(obs))
+        print(f"rollout: {args.run} @ env step {run.step}, stage {args.stage}, {wanted[0]}")
     if args.what == "pickplace":
         traj = pick_and_place_trajectory(env, args.hardware)
         if not traj.ok:
             print("warning: an IK solve of the pick-and-place sequence did not converge", file=sys.stderr)
     else:
-        traj, stats = rollout_trajectory(env, key=jax.random.PRNGKey(args.seed), n_steps=args.steps)
+        traj, stats = rollout_trajectory(env, policy, key=jax.random.PRNGKey(args.seed),
+                                         n_steps=args.steps, curriculum=vector)
         print(f"rollout: {int(stats['done'].sum())} episodes ended, {int(stats['success'].sum())} successes")
     frames = render_trajectory(env.mj_model, traj, args.width, args.height, every=args.every)
     write_video(frames, args.out, fps=1.0 / (traj.dt * args.every))

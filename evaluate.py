@@ -1,0 +1,80 @@
+"""Evaluate a trained policy of a ``train.py`` run dir: success per hardware, with end causes.
+
+    python evaluate.py runs/task2-20261214-1200                   # final stage, 256 episodes each
+    python evaluate.py runs/task1-20261213-2210 --stage current   # the stage the run was in
+    python evaluate.py RUN --stage 6 --step 300000 --stochastic --out eval.json
+
+Every hardware the stage trains gets ``--episodes`` fresh episodes from that stage's
+sub-curricula (no replay of earlier stages), one per env, deterministic (tanh of the mean, as
+the training's evaluations) unless ``--stochastic``. Only the actor and the curriculum state
+are read from the checkpoint, so a GPU run evaluates on a CPU (the engine follows the device
+unless ``--engine`` says otherwise). Pendulum runs report the mean return.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", help="a train.py run dir (config.json + checkpoints/)")
+    p.add_argument("--step", type=int, help="checkpoint env step (default: the newest)")
+    p.add_argument("--stage", default="final",
+                   help="curriculum stage: a name (e.g. 8, 5.5), 'current' (the run's at the "
+                        "checkpoint) or 'final' (default)")
+    p.add_argument("--episodes", type=int, default=256, help="episodes per hardware (default 256)")
+    p.add_argument("--num-envs", type=int, default=64, help="envs run at once (default 64)")
+    p.add_argument("--stochastic", action="store_true",
+                   help="sample actions from the policy instead of its mean")
+    p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: the run's, "
+                   "or by device)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="also write the result as JSON here")
+    return p
+
+
+def format_result(result: dict) -> str:
+    """A plain-text table of `mjxassembly.runs.evaluate`'s result."""
+    mode = "deterministic" if result["deterministic"] else "stochastic"
+    head = f"{result['run_dir']} @ env step {result['step']}, {mode}"
+    if "hardware" not in result:
+        r = result["return"]
+        return f"{head}: return {r['mean']:.1f} +- {r['std']:.1f} over {result['episodes']} episodes"
+    lines = [f"{head}, stage {result['stage']}",
+             f"{'hardware':<12} {'episodes':>8} {'success':>8} {'95 % CI':>13} {'length':>7}  ends"]
+    for name, h in result["hardware"].items():
+        lo, hi = h["success_ci95"]
+        ends = ", ".join(f"{c} {v:.1%}" for c, v in h["causes"].items()) or "-"
+        lines.append(f"{name:<12} {h['episodes']:>8} {h['success_rate']:>8.1%} "
+                     f"{f'{lo:.2f}-{hi:.2f}':>13} {h['mean_length']:>7.1f}  {ends}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    logging.getLogger("absl").setLevel(logging.ERROR)  # Orbax's notes on partial reads
+    from mjxassembly import runs
+    from mjxassembly.memory import CheckpointError
+
+    try:
+        run = runs.load_run(args.run_dir, args.step, engine=args.engine)
+        result = runs.evaluate(run, stage=args.stage, episodes=args.episodes,
+                               num_envs=args.num_envs, deterministic=not args.stochastic,
+                               seed=args.seed, progress=lambda s: print(s, file=sys.stderr))
+    except (CheckpointError, ValueError) as err:
+        raise SystemExit(f"evaluate.py: {err}") from None
+    print(format_result(result))
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,305 @@
+"""Trained runs of ``train.py``: load the policy of a run dir and measure it.
+
+A run dir (``train.py --run-dir``) holds ``config.json`` (the flags, the `SACConfig`, the env
+settings) and Orbax checkpoints of the whole training state. :func:`load_run` rebuilds the
+env from the first and restores only what a policy needs from the second (the actor's
+parameters and, for a curriculum run, the curriculum's state; not the replay buffer), so a
+run trained on a GPU loads on a laptop CPU:
+
+    run = runs.load_run("runs/task2-20261214-1200")           # newest checkpoint, engine by device
+    action = run.policy(obs)                                  # deterministic: tanh of the mean
+    result = runs.evaluate(run, stage="final", episodes=256)  # success per hardware
+
+``python evaluate.py RUN_DIR`` is the command-line form (a table per hardware, JSON with
+``--out``); ``python -m mjxassembly.render rollout --run RUN_DIR`` renders the policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+Policy = Callable[..., jax.Array]
+
+
+def installation_env(args: Mapping[str, Any], engine: str | None = None):
+    """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``
+    under ``"args"``); ``engine`` overrides the run's (None: the run's, which None itself means
+    by device)."""
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+
+    return InstallationEnv(InstallationConfig(
+        engine=engine if engine is not None else args.get("engine"),
+        reward=args.get("reward", "r3"),
+        shuffle_connectors=args.get("shuffle_connectors", "on") == "on",
+        observation=args.get("observation", "task"),
+        frame=args.get("frame", "world"),
+    ))
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """A trained run, loaded by :func:`load_run`.
+
+    Attributes:
+        run_dir: the run dir.
+        step: env step of the checkpoint loaded.
+        record: ``config.json`` as written by ``train.py``.
+        sac: the run's `SACConfig`.
+        env: the env it trained (unbatched; `InstallationEnv` or `PendulumEnv`).
+        actor_params: the actor's parameters at ``step``.
+        curriculum: the run's `Curriculum` with the stall insertions made up to ``step``
+            (None without one).
+        stage: index of the curriculum stage the run was in at ``step`` (None without one).
+    """
+
+    run_dir: Path
+    step: int
+    record: dict
+    sac: Any
+    env: Any
+    actor_params: Any
+    curriculum: Any = None
+    stage: int | None = None
+
+    def policy(self, obs: jax.Array, key: jax.Array | None = None) -> jax.Array:
+        """Actions in [-1, 1] for ``obs [..., O]``: tanh of the mean without a key (as the
+        training's evaluations), a sample of the squashed Gaussian with one."""
+        return _inference(self.sac, self.env)(self.actor_params, obs, key)
+
+    def stage_name(self, index: int) -> str:
+        return self.curriculum.stages[index].name
+
+
+def _inference(sac, env) -> Policy:
+    from mjxassembly.sac import make_inference_fn
+
+    return make_inference_fn(sac, env.observation_size, env.action_size)
+
+
+def _restore_parts(state_dir: Path, parts: tuple[tuple[str, ...], ...]) -> dict:
+    """The sub-trees at ``parts`` (paths of keys) of a checkpoint's ``state`` item, as numpy,
+    without reading the rest (the replay buffer is most of a checkpoint)."""
+    import orbax.checkpoint as ocp
+
+    checkpointer = ocp.PyTreeCheckpointer()
+    meta = checkpointer.metadata(state_dir)
+    tree = getattr(meta, "item_metadata", meta)
+    tree = getattr(tree, "tree", tree)
+    item: dict = {}
+    for path in parts:
+        node, out = tree, item
+        for name in path[:-1]:
+            node = node[name]
+            out = out.setdefault(name, {})
+        out[path[-1]] = node[path[-1]]
+    restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
+    return checkpointer.restore(state_dir, args=ocp.args.PyTreeRestore(
+        item=item, restore_args=restore_args, partial_restore=True))
+
+
+def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = None) -> Run:
+    """Load the policy of a ``train.py`` run dir at checkpoint ``step`` (default: the newest).
+
+    ``engine``: physics engine of the rebuilt env (None: the run's setting, i.e. by device
+    unless the run forced one).
+
+    Raises:
+        CheckpointError: not a run dir, no checkpoint, or no checkpoint at ``step``; the
+            message names the run dir and the steps there are.
+    """
+    from mjxassembly.memory import CheckpointError, SACCheckpointer
+    from mjxassembly.sac import SACConfig
+
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
+    record = json.loads(config_path.read_text())
+    ckpt = SACCheckpointer(run_dir / "checkpoints")
+    try:
+        steps = ckpt.all_steps()
+        if not steps:
+            raise CheckpointError(f"no checkpoint in run dir {run_dir}")
+        if step is None:
+            step = max(steps)
+        elif step not in steps:
+            raise CheckpointError(f"run dir {run_dir} has no checkpoint at env step {step} "
+                                  f"(there are: {sorted(steps)})")
+    finally:
+        ckpt.close()
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
+                       for k, v in record["sac"].items() if k in fields})
+
+    args = record.get("args", {})
+    is_installation = record.get("env", args.get("env")) == "installation"
+    state_dir = run_dir / "checkpoints" / str(step) / "state"
+    parts = [("actor_params",)]
+    if is_installation:
+        parts.append(("extra", "state"))
+    try:
+        restored = _restore_parts(state_dir, tuple(parts))
+    except Exception as err:  # orbax raises many types
+        raise CheckpointError(f"cannot read checkpoint {step} of run dir {run_dir} "
+                              f"({type(err).__name__}: {err})") from err
+
+    if not is_installation:
+        from mjxassembly.envs.pendulum import PendulumEnv
+
+        return Run(run_dir, int(step), record, sac, PendulumEnv(), restored["actor_params"])
+    from mjxassembly import curriculum as cgrls
+
+    env = installation_env(args, engine)
+    cstate = restored["extra"]["state"]
+    curriculum = cgrls.with_insertions(cgrls.load(record.get("task", args.get("task", "task1"))),
+                                       cstate["insertions"])
+    return Run(run_dir, int(step), record, sac, env, restored["actor_params"], curriculum,
+               int(cstate["stage"]))
+
+
+def resolve_stage(run: Run, stage: str | int | None) -> int:
+    """Stage index for ``stage``: None or ``"current"`` = the run's, ``"final"`` = the last,
+    a stage name (``"8"``, ``"5.5"``) or an int index."""
+    names = [s.name for s in run.curriculum.stages]
+    if stage is None or stage == "current":
+        return run.stage
+    if stage == "final":
+        return len(names) - 1
+    if isinstance(stage, int):
+        if not 0 <= stage < len(names):
+            raise ValueError(f"stage index {stage} outside 0..{len(names) - 1}")
+        return stage
+    if str(stage) in names:
+        return names.index(str(stage))
+    raise ValueError(f"unknown stage {stage!r}: the run's stages are {', '.join(names)} "
+                     "(or 'current', 'final')")
+
+
+def stage_vectors(run: Run, stage: str | int | None = "final") -> dict[str, jax.Array]:
+    """Hardware name -> the env's curriculum vector ``[144]`` of ``stage`` (see
+    :func:`resolve_stage`), for each hardware the stage trains (its active top tasks)."""
+    from mjxassembly import curriculum as cgrls
+
+    index = resolve_stage(run, stage)
+    tables = cgrls.compile_tables(run.curriculum, cgrls.CurriculumConfig())
+    active = np.asarray(tables.active[index])
+    return {name: jnp.asarray(tables.vectors[index, t])
+            for t, name in enumerate(run.curriculum.hardware) if active[t]}
+
+
+def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
+             num_envs: int = 64, deterministic: bool = True, seed: int = 0,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """The policy's outcome on fresh episodes, per hardware of ``stage`` (curriculum runs; see
+    :func:`resolve_stage`) or overall (Pendulum).
+
+    Each hardware the stage trains (its active top tasks) gets ``episodes`` episodes, drawn
+    from that stage's sub-curricula (no replay of earlier stages), run in rounds of
+    ``num_envs`` envs for one episode each (``episode_length`` steps at most).
+
+    Returns:
+        ``{"run_dir", "step", "stage", "deterministic", "episodes", "hardware": {name:
+        {"episodes", "success_rate", "success_ci95", "causes": {cause: share},
+        "mean_length", "mean_return"}}}`` (Pendulum: ``"return"`` instead of
+        ``"hardware"``). ``success_ci95`` is the Wilson 95 % interval.
+    """
+    if episodes < 1 or num_envs < 1:
+        raise ValueError(f"need episodes >= 1 and num_envs >= 1, got {episodes}, {num_envs}")
+    num_envs = min(num_envs, episodes)
+    rounds = -(-episodes // num_envs)
+    fn = _episode_fn(run.env, run.sac, run.curriculum is not None, num_envs, deterministic)
+    key = jax.random.PRNGKey(seed)
+    out: dict = {"run_dir": str(run.run_dir), "step": run.step, "deterministic": deterministic,
+                 "episodes": rounds * num_envs}
+    if run.curriculum is None:
+        res = _rollouts(fn, run.actor_params, jnp.zeros((0,)), rounds, key)
+        out["return"] = {"mean": float(np.mean(res["return"])), "std": float(np.std(res["return"]))}
+        return out
+
+    from mjxassembly.envs.installation_task import FAILURE_NAMES
+
+    out["stage"] = run.stage_name(resolve_stage(run, stage))
+    out["hardware"] = {}
+    for t, (name, vector) in enumerate(stage_vectors(run, stage).items()):
+        if progress is not None:
+            progress(f"stage {out['stage']}: {name}, {rounds * num_envs} episodes")
+        res = _rollouts(fn, run.actor_params, vector, rounds, jax.random.fold_in(key, t))
+        n = res["success"].size
+        k = int(res["success"].sum())
+        causes = np.bincount(res["cause"][~res["success"]], minlength=max(FAILURE_NAMES) + 1)
+        out["hardware"][name] = {
+            "episodes": n,
+            "success_rate": k / n,
+            "success_ci95": wilson_interval(k, n),
+            "causes": {FAILURE_NAMES[c]: int(causes[c]) / n for c in FAILURE_NAMES if causes[c]},
+            "mean_length": float(res["length"].mean()),
+            "mean_return": float(res["return"].mean()),
+        }
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
+    """Jitted ``fn(actor_params, key, vector) -> outcome``: the first episode of ``num_envs``
+    envs started from the curriculum ``vector [144]`` (``has_cause``; ignored without):
+    success, end cause, length and return per env. One compile serves every hardware of a
+    stage and every later call with the same env and config."""
+    length = sac.episode_length
+    policy = _inference(sac, env)
+
+    @jax.jit
+    def fn(actor_params, key, vector):
+        key_reset, key_run = jax.random.split(key)
+        keys = jax.random.split(key_reset, num_envs)
+        if has_cause:
+            state = jax.vmap(env.reset)(keys, jnp.broadcast_to(vector, (num_envs, vector.shape[-1])))
+        else:
+            state = jax.vmap(env.reset)(keys)
+        zeros = jnp.zeros((num_envs,), jnp.float32)
+
+        def step(carry, k):
+            state, alive, ret, steps, success, cause = carry
+            action = policy(actor_params, state.obs, None if deterministic else k)
+            state = jax.vmap(env.step)(state, action)
+            ret = ret + alive * state.reward
+            steps = steps + alive
+            ended = (alive > 0) & (state.done > 0)
+            if has_cause:
+                success = jnp.where(ended, state.metrics["success"] > 0, success)
+                cause = jnp.where(ended, state.metrics["failure_cause"].astype(jnp.int32), cause)
+            alive = alive * (1.0 - (state.done > 0))
+            return (state, alive, ret, steps, success, cause), None
+
+        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool),
+                jnp.zeros((num_envs,), jnp.int32))
+        (_, _, ret, steps, success, cause), _ = jax.lax.scan(
+            step, init, jax.random.split(key_run, length))
+        return {"return": ret, "length": steps, "success": success, "cause": cause}
+
+    return fn
+
+
+def _rollouts(fn, actor_params, vector, rounds: int, key: jax.Array) -> dict[str, np.ndarray]:
+    """``rounds`` calls of an `_episode_fn`, concatenated (numpy ``[rounds * num_envs]``)."""
+    outs = [jax.device_get(fn(actor_params, k, vector)) for k in jax.random.split(key, rounds)]
+    return {k: np.concatenate([np.asarray(o[k]) for o in outs]) for k in outs[0]}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate (95 % at the default ``z``)."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))

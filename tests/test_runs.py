@@ -1,0 +1,127 @@
+"""Loading and evaluating trained runs (mjxassembly.runs, evaluate.py)."""
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjxassembly import curriculum as cgrls
+from mjxassembly import runs
+from mjxassembly.memory import CheckpointError, SACCheckpointer
+from mjxassembly.sac import SACConfig, get_trainer, make_networks
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+import evaluate as evaluate_script  # noqa: E402
+import train as train_script  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def pendulum_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("pendulum")
+    assert train_script.main(["--env", "pendulum", "--steps", "400", "--hidden", "16", "16",
+                              "--learning-starts", "100", "--run-dir", str(run_dir),
+                              "--no-plots"]) == 0
+    return run_dir
+
+
+def test_load_run_restores_the_checkpointed_actor(pendulum_run):
+    run = runs.load_run(pendulum_run)
+    assert run.step == 400 and run.curriculum is None and run.sac.hidden_sizes == (16, 16)
+    # the whole training state, restored the way a resume does it
+    trainer = get_trainer(run.env, run.sac)
+    ckpt = SACCheckpointer(pendulum_run / "checkpoints")
+    state, _ = ckpt.restore(trainer.init(jax.random.PRNGKey(1)))
+    ckpt.close()
+    for a, b in zip(jax.tree.leaves(state.actor_params), jax.tree.leaves(run.actor_params)):
+        np.testing.assert_array_equal(np.asarray(a), b)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (5, run.env.observation_size))
+    mean, _ = trainer.networks.actor_apply(state.actor_params, obs)
+    np.testing.assert_allclose(run.policy(obs), jnp.tanh(mean), rtol=1e-6)
+    result = runs.evaluate(run, episodes=3, num_envs=3)
+    assert result["episodes"] == 3 and np.isfinite(result["return"]["mean"])
+    assert "return" in evaluate_script.format_result(result)
+
+
+def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
+    with pytest.raises(CheckpointError, match="no config.json"):
+        runs.load_run(tmp_path)
+    with pytest.raises(CheckpointError, match=r"no checkpoint at env step 123 \(there are: \[400\]\)"):
+        runs.load_run(pendulum_run, step=123)
+    with pytest.raises(SystemExit, match="no config.json"):
+        evaluate_script.main([str(tmp_path)])
+
+
+@pytest.fixture(scope="module")
+def task2_run(tmp_path_factory):
+    """A Task 2 run dir as train.py writes it, with a random actor and the curriculum in stage
+    index 3 after one stall insertion at index 2 (no training: only what load_run reads)."""
+    run_dir = tmp_path_factory.mktemp("task2")
+    sac = SACConfig(num_envs=2, num_timesteps=1000, batch_size=8, buffer_size=100,
+                    hidden_sizes=(8,), learning_starts=10)
+    args = {**vars(train_script._parser().parse_args([])), "task": "task2", "engine": "c"}
+    record = {"args": args, "sac": json.loads(json.dumps(dataclasses.asdict(sac))),
+              "env": "installation", "task": "task2"}
+    (run_dir / "config.json").write_text(json.dumps(record))
+    curriculum = cgrls.load("task2")
+    config = cgrls.CurriculumConfig()
+    tables = cgrls.compile_tables(curriculum, config, len(curriculum.stages) + config.spare_stages)
+    cstate = cgrls.init_state(tables, config, sac.num_envs)
+    cstate = cstate.replace(stage=jnp.int32(3), insertions=cstate.insertions.at[0].set(2))
+    actor, _ = make_networks(234, 6, sac.hidden_sizes).init(jax.random.PRNGKey(0))
+    ckpt = SACCheckpointer(run_dir / "checkpoints")
+    ckpt.save(500, {"actor_params": actor, "extra": {"state": cstate}, "epoch": jnp.int32(250)},
+              {"env_steps": 500})
+    ckpt.wait()
+    ckpt.close()
+    return run_dir, actor
+
+
+@pytest.fixture(scope="module")
+def task2_loaded(task2_run):
+    return runs.load_run(task2_run[0])
+
+
+def test_load_run_rebuilds_the_curriculum_of_the_checkpoint(task2_run, task2_loaded):
+    run = task2_loaded
+    original = cgrls.load("task2")
+    assert run.step == 500 and run.stage == 3 and run.env.physics.engine == "c"
+    assert len(run.curriculum.stages) == len(original.stages) + 1  # the stall insertion
+    assert run.stage_name(2) not in [s.name for s in original.stages]
+    assert runs.resolve_stage(run, "current") == 3 and runs.resolve_stage(run, "final") == 11
+    assert runs.resolve_stage(run, "11") == 11
+    with pytest.raises(ValueError, match="unknown stage '99'"):
+        runs.resolve_stage(run, "99")
+    for a, b in zip(jax.tree.leaves(task2_run[1]), jax.tree.leaves(run.actor_params)):
+        np.testing.assert_array_equal(np.asarray(a), b)
+
+
+def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
+    run = task2_loaded
+    vectors = runs.stage_vectors(run, "final")
+    assert list(vectors) == ["hinge_track", "operator", "ramp"]  # Task 2's final stage
+    assert list(runs.stage_vectors(run, "1")) == ["hinge_track", "operator"]  # no ramp yet
+    result = runs.evaluate(run, "final", episodes=3, num_envs=2)  # two rounds of two envs
+    assert result["stage"] == "11" and result["episodes"] == 4
+    for name, h in result["hardware"].items():
+        assert h["episodes"] == 4
+        assert h["success_rate"] + sum(h["causes"].values()) == pytest.approx(1.0)
+        assert 1 <= h["mean_length"] <= run.sac.episode_length
+        lo, hi = h["success_ci95"]
+        assert 0 <= lo <= h["success_rate"] <= hi <= 1
+    again = runs.evaluate(run, "final", episodes=3, num_envs=2)
+    assert again == result  # same seed, same episodes
+    table = evaluate_script.format_result(result)
+    assert "stage 11" in table and all(name in table for name in vectors)
+
+
+def test_wilson_interval():
+    # hand-computed: 8 of 10, z = 1.96 -> centre 0.7167, half-width 0.2265
+    lo, hi = runs.wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    assert runs.wilson_interval(0, 5)[0] == 0.0 and runs.wilson_interval(5, 5)[1] == 1.0
