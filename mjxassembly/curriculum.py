@@ -961,6 +961,13 @@ class CurriculumConfig:
             ``learning_starts``. Without it a policy trained on the earlier tasks applies their
             habit to the new one: in Task 2 it drove the cup into the sill in all 1,602 ramp
             episodes of stage 6 (benchmarks/RESULTS.md).
+        lr_from_stage: the SAC learning-rate strategy (thesis Sec. 3.5.2: lowered when the
+            success over the last 100 episodes passes 0.75 and 0.95) reads the last
+            ``success_window`` episodes of the current stage (:meth:`CurriculumHook.lr_success`),
+            as in the thesis, which had no replay. False: the trainer's window of all episodes,
+            in which the replayed, already learnt stages raise the rate: in Task 2's final stage
+            it passed 0.95 and cut the rate to 3e-5 while the ramp and hinge track stood at
+            0.77 / 0.85 (benchmarks/RESULTS.md).
     """
 
     success_threshold: float = 0.9
@@ -970,6 +977,7 @@ class CurriculumConfig:
     replay_fraction: float = 0.2
     spare_stages: int = 8
     new_task_explore: int = 10
+    lr_from_stage: bool = True
 
     def __post_init__(self):
         if not 0.0 < self.success_threshold <= 1.0:
@@ -1255,6 +1263,17 @@ def record(tables: CurriculumTables, state: CurriculumState, done: jax.Array, su
     return out, advance
 
 
+def recent_success(state: CurriculumState, n: int) -> tuple[jax.Array, jax.Array]:
+    """``(success rate, full)`` of the last ``n`` episodes of the current stage (at most the
+    window's length); ``full`` (bool ``[]``) once the stage has run that many."""
+    size = state.window_success.shape[0]
+    n = min(int(n), size)
+    slots = (state.window_write - 1 - jnp.arange(n)) % size
+    filled = jnp.minimum(state.stage_episodes, n)
+    rate = jnp.sum(state.window_success[slots]) / jnp.maximum(filled, 1)
+    return rate, state.stage_episodes >= n
+
+
 def stalled(tables: CurriculumTables, state: CurriculumState) -> jax.Array:
     """bool ``[]``: the current stage has run ``stall_episodes`` episodes without a success."""
     return (state.stage_episodes >= tables.stall_episodes) & (state.stage_successes == 0)
@@ -1434,6 +1453,14 @@ class CurriculumHook:
         first stage and has fewer than ``config.new_task_explore`` successes so far: the trainer
         gives them uniformly random actions (``EpisodeHook.explore``). None when off."""
         return explore_mask(extra.tables, extra.state, self.config.new_task_explore)
+
+    def lr_success(self, extra: CurriculumCarry, window) -> tuple[jax.Array, jax.Array]:
+        """The rate the trainer's LR strategy reads (``EpisodeHook.lr_success``): with
+        ``config.lr_from_stage``, the last ``len(window)`` episodes of the current stage
+        (:func:`recent_success`; replays left out), else the trainer's own ``window``."""
+        if not self.config.lr_from_stage:
+            return window.success_rate(), window.full()
+        return recent_success(extra.state, window.success.shape[0])
 
     def metrics(self, extra: CurriculumCarry) -> dict[str, jax.Array]:
         out = metrics(extra.tables, extra.state, self.hardware, self.causes)

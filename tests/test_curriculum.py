@@ -423,6 +423,26 @@ def test_no_advance_below_the_threshold_and_none_past_the_last_stage(task1):
     assert stages == [7] * 4
 
 
+def test_recent_success_reads_the_last_episodes_of_the_stage_only(task1):
+    # the LR strategy's rate (CurriculumHook.lr_success): the newest n current-stage episodes
+    cfg = C.CurriculumConfig(window=10, success_threshold=1.0, replay_fraction=0.0)
+    tables = C.compile_tables(task1, cfg)
+    state = C.init_state(tables, cfg, 5)
+    done = jnp.ones(5, bool)
+    state, _ = _record(tables, state, done, jnp.array([False, False, False, False, True]))
+    rate, full = C.recent_success(state, 4)
+    assert float(rate) == pytest.approx(0.25) and bool(full)  # 0, 0, 0, 1
+    assert not bool(C.recent_success(state, 8)[1])  # 5 episodes so far
+    # two more steps: 15 episodes through a ring of 10; the newest 4 are 1, 1, 0, 1
+    state, _ = _record(tables, state, done, done)
+    state, _ = _record(tables, state, done, jnp.array([True, True, True, False, True]))
+    assert float(C.recent_success(state, 4)[0]) == pytest.approx(0.75)
+    # a replayed episode (env 0 playing an earlier stage) does not count
+    state = state.replace(env_stage=state.env_stage.at[0].set(-1))
+    state, _ = _record(tables, state, done, jnp.array([True, False, False, False, False]))
+    assert float(C.recent_success(state, 4)[0]) == 0.0
+
+
 def test_window_end_causes_are_logged_and_cleared_at_an_advance(task1):
     causes = {2: "collision", 3: "cup_crash"}
     cfg = C.CurriculumConfig(window=10, success_threshold=0.9, replay_fraction=0.0)

@@ -407,14 +407,14 @@ def test_episode_window_keeps_the_last_w_outcomes():
     assert float(w.success_rate()) == 0.75  # outcomes of returns 4..7: 1, 1, 0, 1
 
 
-def _lr_trace(env, steps):
+def _lr_trace(env, steps, hook=None):
     config = SACConfig(
         num_envs=1, num_timesteps=steps, batch_size=4, hidden_sizes=(4,), buffer_size=steps,
         learning_starts=steps - 1, learning_rate=1e-3, epochs_per_chunk=1, num_eval_envs=2,
         episode_length=2,
     )
     trace = []
-    train(env, config, progress_fn=lambda s, m: trace.append(
+    train(env, config, hook=hook, progress_fn=lambda s, m: trace.append(
         (s, m["training/learning_rate"], m["training/success_rate"], m.get("training/lr_event"))
     ))
     return trace
@@ -435,6 +435,20 @@ def test_lr_drops_once_between_thresholds():
     _, lr, rate, _ = trace[-1]
     assert 0.75 <= rate < 0.95
     assert lr == pytest.approx(5e-4)  # 1e-3 * 0.5
+
+
+def test_lr_strategy_reads_the_hooks_success_rate():
+    # EpisodeHook.lr_success replaces the trainer's window (a curriculum: the current stage's
+    # episodes only): every episode succeeds, but the hook reports 0.8 -> one drop, not two
+    from mjxassembly.sac.train import EpisodeHook
+
+    class Reports80(EpisodeHook):
+        def lr_success(self, extra, window):
+            return jnp.float32(0.8), window.full()
+
+    trace = _lr_trace(ScriptedEnv(success_prob=1.0), 102, Reports80())
+    assert trace[-1][2] == 1.0 and trace[-1][1] == pytest.approx(5e-4)
+    assert [s for s, _, _, event in trace if event] == [100]
 
 
 # ----- NaN guard ---------------------------------------------------------------------------

@@ -314,6 +314,14 @@ class EpisodeHook:
         None: none."""
         return None
 
+    def lr_success(self, extra: Any, window: EpisodeWindow) -> tuple[jax.Array, jax.Array]:
+        """``(success rate, full)`` the LR strategy compares with ``lr_thresholds``;
+        ``full`` (bool ``[]``) says the rate covers ``success_window`` episodes. Default: the
+        trainer's ``window`` of the last episodes of all envs (a curriculum narrows it to the
+        stage being learnt)."""
+        del extra
+        return window.success_rate(), window.full()
+
     def metrics(self, extra: Any) -> dict[str, jax.Array]:
         """Scalars to log (e.g. the current stage)."""
         del extra
@@ -639,9 +647,12 @@ class Trainer:
             window = jax.tree.map(
                 lambda e, w: jnp.where(restart, e, w), EpisodeWindow.empty(c.success_window), window
             )
-            passed = sum((window.success_rate() >= t).astype(jnp.int32) for t in c.lr_thresholds)
+            lr_success = getattr(self.hook, "lr_success", None)  # hooks may be duck-typed
+            rate, full = (window.success_rate(), window.full()) if lr_success is None else (
+                lr_success(extra, window))
+            passed = sum((rate >= t).astype(jnp.int32) for t in c.lr_thresholds)
             level = jnp.where(restart, 0, s.lr_level)
-            level = jnp.maximum(level, jnp.where(window.full(), passed, 0))
+            level = jnp.maximum(level, jnp.where(full, passed, 0))
 
         # Restarts (module docstring): ours for an env that does not reset itself; for one that
         # does, ours only for a broken new state, unless it flags info["valid"] (it has repaired
