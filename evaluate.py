@@ -1,4 +1,6 @@
-"""Evaluate a trained policy of a ``train.py`` run dir: success per hardware, with end causes.
+"""Evaluate a trained policy of a ``train.py`` run dir: success per hardware, with end causes
+and, for collisions, what touched what (UR5e-1 ``ur1`` / its ``cup`` against ``ur2``, the
+``hardware`` or the ``world``: frame, sill, table).
 
     python evaluate.py runs/task2-20261214-1200                   # final stage, 256 episodes each
     python evaluate.py runs/task1-20261213-2210 --stage current   # the stage the run was in
@@ -51,6 +53,8 @@ def format_result(result: dict) -> str:
     for name, h in result["hardware"].items():
         lo, hi = h["success_ci95"]
         ends = ", ".join(f"{c} {v:.1%}" for c, v in h["causes"].items()) or "-"
+        if h.get("collisions"):
+            ends += " (" + ", ".join(f"{p} {v:.1%}" for p, v in h["collisions"].items()) + ")"
         lines.append(f"{name:<12} {h['episodes']:>8} {h['success_rate']:>8.1%} "
                      f"{f'{lo:.2f}-{hi:.2f}':>13} {h['mean_length']:>7.1f}  {ends}")
     return "\n".join(lines)

@@ -209,7 +209,8 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
     Returns:
         ``{"run_dir", "step", "stage", "deterministic", "episodes", "hardware": {name:
         {"episodes", "success_rate", "success_ci95", "causes": {cause: share},
-        "mean_length", "mean_return"}}}`` (Pendulum: ``"return"`` instead of
+        "collisions": {"<group>-<group>": share of episodes that collided so}, "mean_length",
+        "mean_return"}}}`` (Pendulum: ``"return"`` instead of
         ``"hardware"``). ``success_ci95`` is the Wilson 95 % interval.
     """
     if episodes < 1 or num_envs < 1:
@@ -225,6 +226,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         out["return"] = {"mean": float(np.mean(res["return"])), "std": float(np.std(res["return"]))}
         return out
 
+    from mjxassembly.envs.installation import COLLISION_PAIRS
     from mjxassembly.envs.installation_task import FAILURE_NAMES
 
     out["stage"] = run.stage_name(resolve_stage(run, stage))
@@ -241,6 +243,9 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             "success_rate": k / n,
             "success_ci95": wilson_interval(k, n),
             "causes": {FAILURE_NAMES[c]: int(causes[c]) / n for c in FAILURE_NAMES if causes[c]},
+            "collisions": {f"{a}-{b}": share for (a, b), share in (
+                (pair, float(np.mean(res["collision_pairs"] >> k & 1)))
+                for k, pair in enumerate(COLLISION_PAIRS)) if share},
             "mean_length": float(res["length"].mean()),
             "mean_return": float(res["return"].mean()),
         }
@@ -251,7 +256,8 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
 def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     """Jitted ``fn(actor_params, key, vector) -> outcome``: the first episode of ``num_envs``
     envs started from the curriculum ``vector [144]`` (``has_cause``; ignored without):
-    success, end cause, length and return per env. One compile serves every hardware of a
+    success, end cause, the contact pairs of a collision (bits of
+    `installation.COLLISION_PAIRS`), length and return per env. One compile serves every hardware of a
     stage and every later call with the same env and config."""
     length = sac.episode_length
     policy = _inference(sac, env)
@@ -267,7 +273,7 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
         zeros = jnp.zeros((num_envs,), jnp.float32)
 
         def step(carry, k):
-            state, alive, ret, steps, success, cause = carry
+            state, alive, ret, steps, success, cause, pairs = carry
             action = policy(actor_params, state.obs, None if deterministic else k)
             state = jax.vmap(env.step)(state, action)
             ret = ret + alive * state.reward
@@ -276,14 +282,16 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
             if has_cause:
                 success = jnp.where(ended, state.metrics["success"] > 0, success)
                 cause = jnp.where(ended, state.metrics["failure_cause"].astype(jnp.int32), cause)
+                pairs = jnp.where(ended, state.metrics["collision_pairs"].astype(jnp.int32), pairs)
             alive = alive * (1.0 - (state.done > 0))
-            return (state, alive, ret, steps, success, cause), None
+            return (state, alive, ret, steps, success, cause, pairs), None
 
-        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool),
-                jnp.zeros((num_envs,), jnp.int32))
-        (_, _, ret, steps, success, cause), _ = jax.lax.scan(
+        ints = jnp.zeros((num_envs,), jnp.int32)
+        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints)
+        (_, _, ret, steps, success, cause, pairs), _ = jax.lax.scan(
             step, init, jax.random.split(key_run, length))
-        return {"return": ret, "length": steps, "success": success, "cause": cause}
+        return {"return": ret, "length": steps, "success": success, "cause": cause,
+                "collision_pairs": pairs}
 
     return fn
 

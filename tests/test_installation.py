@@ -308,8 +308,18 @@ def test_collision_with_the_frame(env, fns):
     # Ramp, straight down at full speed from beside it: the cup or a link hits the sill.
     reset, step = fns
     state = reset(_keys(), _curricula(ramp={"tool_x": 0.03}))
-    first = _first_done(_run(step, state, [0, 0, -1.0, 0, 0, 0], 20))
+    states = _run(step, state, [0, 0, -1.0, 0, 0, 0], 20)
+    first = _first_done(states)
     assert all(f is not None and f[1] == FailureCause.COLLISION for f in first), first
+    # metrics["collision_pairs"] names what touched: UR5e-1 or its cup against the world
+    # (frame, sill), never UR5e-2 (which stays at its screw point), and is 0 on other steps
+    from mjxassembly.envs.installation import COLLISION_PAIRS
+
+    world = sum(2 ** k for k, (_, b) in enumerate(COLLISION_PAIRS) if b == "world")
+    for b, (i, _, _) in enumerate(first):
+        bits = int(states[i].metrics["collision_pairs"][b])
+        assert bits and not bits & ~world, (b, bits)
+        assert all(int(s.metrics["collision_pairs"][b]) == 0 for s in states[:i])
 
 
 def test_no_ik_at_a_singular_configuration(env, fns):

@@ -111,6 +111,9 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
     for name, h in result["hardware"].items():
         assert h["episodes"] == 4
         assert h["success_rate"] + sum(h["causes"].values()) == pytest.approx(1.0)
+        # every collision names at least one pair; pairs only with collisions
+        assert (sum(h["collisions"].values()) >= h["causes"].get("collision", 0.0) - 1e-9
+                and (not h["collisions"] or "collision" in h["causes"]))
         assert 1 <= h["mean_length"] <= run.sac.episode_length
         lo, hi = h["success_ci95"]
         assert 0 <= lo <= h["success_rate"] <= hi <= 1

@@ -369,9 +369,16 @@ class State:
         return self.data
 
 
+COLLISION_PAIRS = (("ur1", "ur2"), ("ur1", "hardware"), ("ur1", "world"), ("cup", "ur2"),
+                   ("cup", "world"))
+"""Contact-group pairs that end an episode as a collision, in the bit order of
+``metrics["collision_pairs"]`` (``ur1``: UR5e-1's links, ``cup``: its suction cup, ``ur2``:
+UR5e-2 with the screwdriver, ``world``: the frame, sill, table and the rest of the cell). The cup
+touching the hardware is a cup crash only above ``crash_speed``."""
+
 METRIC_NAMES = (
     ("success", "failure_cause", "episode_length", "episode_return", "hardware", "diverged",
-     "reset_rejections", "reset_reused", "reset_failed")
+     "reset_rejections", "reset_reused", "reset_failed", "collision_pairs")
     + tuple(f"done_{h}" for h in HARDWARE)
     + tuple(f"success_{h}" for h in HARDWARE)
 )
@@ -1126,7 +1133,9 @@ class InstallationEnv(Env):
           hardware (success rate of a hardware = sum success_h / sum done_h);
           ``diverged`` 1 on an invalid transition; ``reset_rejections`` the rejected draws
           behind the new episode's start and ``reset_reused`` 1 if it reuses the previous start
-          (both only when ``done``); ``reset_failed`` 0 (see :meth:`reset`).
+          (both only when ``done``); ``reset_failed`` 0 (see :meth:`reset`);
+          ``collision_pairs`` on a transition that ends in a collision, the pairs of
+          :data:`COLLISION_PAIRS` in contact as bits (bit k: pair k), else 0.
         """
         cfg, geo = self.config, self._geo
         key_next, key_obs, key_cand = jax.random.split(state.info["rng"], 3)
@@ -1175,10 +1184,8 @@ class InstallationEnv(Env):
             tool_pos = data.site_xpos[geo.tool_site]
             diverged = data.diverged | ~jnp.all(jnp.isfinite(obs_next)) | ~jnp.all(jnp.isfinite(tool_pos))
             c, gi = data.contacts, self._g
-            collision = (
-                c[gi["ur1"], gi["ur2"]] | c[gi["ur1"], gi["hardware"]] | c[gi["ur1"], gi["world"]]
-                | c[gi["cup"], gi["ur2"]] | c[gi["cup"], gi["world"]]
-            )
+            touching = jnp.stack([c[gi[a], gi[b]] for a, b in COLLISION_PAIRS])
+            collision = jnp.any(touching)
             speed = jnp.linalg.norm(tool_pos - ep.tool_pos) / self.dt
             cup_crash = c[gi["cup"], gi["hardware"]] & (speed > cfg.crash_speed)
             no_ik = ~ok1 | ~ok2
@@ -1233,6 +1240,9 @@ class InstallationEnv(Env):
             "reset_rejections": f32(jnp.where(done, new_start.episode.rejections, 0.0)),
             "reset_reused": f32(done & reused),
             "reset_failed": jnp.zeros(()),
+            "collision_pairs": f32(jnp.where(
+                done & (cause == FailureCause.COLLISION),
+                jnp.sum(touching * (2 ** jnp.arange(len(COLLISION_PAIRS)))), 0)),
         }
         for k, h in enumerate(HARDWARE):
             metrics[f"done_{h}"] = f32(hw_onehot[k])
