@@ -214,6 +214,37 @@ class SACCheckpointer:
         _check_matches(template, state, self.directory, step)
         return state, meta
 
+    def restore_parts(self, parts: tuple[tuple[str, ...], ...],
+                      step: int | None = None) -> tuple[int, dict]:
+        """Only the sub-trees at ``parts`` (key paths of the saved state, e.g.
+        ``("actor_params",)``) of ``step`` (default: the newest), as nested dicts of numpy
+        arrays, without a template and without reading the rest (a policy does not need the
+        replay buffer, most of a checkpoint). Returns ``(step, parts)``.
+
+        Raises:
+            CheckpointError: no checkpoint, or one without those parts; names the run dir.
+        """
+        step = self._step_or_latest(step)
+        state_dir = self.directory / str(step) / "state"  # the Composite item saved by `save`
+        checkpointer = ocp.PyTreeCheckpointer()
+        try:
+            meta = checkpointer.metadata(state_dir)
+            tree = getattr(meta, "item_metadata", meta)
+            tree = getattr(tree, "tree", tree)
+            item: dict = {}
+            for path in parts:
+                node, out = tree, item
+                for name in path[:-1]:
+                    node, out = node[name], out.setdefault(name, {})
+                out[path[-1]] = node[path[-1]]
+            restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
+            restored = checkpointer.restore(state_dir, args=ocp.args.PyTreeRestore(
+                item=item, restore_args=restore_args, partial_restore=True))
+        except Exception as err:  # orbax raises many types
+            raise CheckpointError(f"cannot read {list(parts)} of checkpoint {step} in run dir "
+                                  f"{self.directory} ({type(err).__name__}: {err})") from err
+        return step, restored
+
     def wait(self) -> None:
         """Block until pending asynchronous saves are on disk."""
         self._manager.wait_until_finished()

@@ -85,27 +85,6 @@ def _inference(sac, env) -> Policy:
     return make_inference_fn(sac, env.observation_size, env.action_size)
 
 
-def _restore_parts(state_dir: Path, parts: tuple[tuple[str, ...], ...]) -> dict:
-    """The sub-trees at ``parts`` (paths of keys) of a checkpoint's ``state`` item, as numpy,
-    without reading the rest (the replay buffer is most of a checkpoint)."""
-    import orbax.checkpoint as ocp
-
-    checkpointer = ocp.PyTreeCheckpointer()
-    meta = checkpointer.metadata(state_dir)
-    tree = getattr(meta, "item_metadata", meta)
-    tree = getattr(tree, "tree", tree)
-    item: dict = {}
-    for path in parts:
-        node, out = tree, item
-        for name in path[:-1]:
-            node = node[name]
-            out = out.setdefault(name, {})
-        out[path[-1]] = node[path[-1]]
-    restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
-    return checkpointer.restore(state_dir, args=ocp.args.PyTreeRestore(
-        item=item, restore_args=restore_args, partial_restore=True))
-
-
 def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = None) -> Run:
     """Load the policy of a ``train.py`` run dir at checkpoint ``step`` (default: the newest).
 
@@ -124,33 +103,21 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
     record = json.loads(config_path.read_text())
-    ckpt = SACCheckpointer(run_dir / "checkpoints")
-    try:
-        steps = ckpt.all_steps()
-        if not steps:
-            raise CheckpointError(f"no checkpoint in run dir {run_dir}")
-        if step is None:
-            step = max(steps)
-        elif step not in steps:
-            raise CheckpointError(f"run dir {run_dir} has no checkpoint at env step {step} "
-                                  f"(there are: {sorted(steps)})")
-    finally:
-        ckpt.close()
     fields = {f.name for f in dataclasses.fields(SACConfig)}
     sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
                        for k, v in record["sac"].items() if k in fields})
-
     args = record.get("args", {})
     is_installation = record.get("env", args.get("env")) == "installation"
-    state_dir = run_dir / "checkpoints" / str(step) / "state"
-    parts = [("actor_params",)]
-    if is_installation:
-        parts.append(("extra", "state"))
+    parts = (("actor_params",), ("extra", "state")) if is_installation else (("actor_params",),)
+    ckpt = SACCheckpointer(run_dir / "checkpoints")
     try:
-        restored = _restore_parts(state_dir, tuple(parts))
-    except Exception as err:  # orbax raises many types
-        raise CheckpointError(f"cannot read checkpoint {step} of run dir {run_dir} "
-                              f"({type(err).__name__}: {err})") from err
+        steps = ckpt.all_steps()
+        if step is not None and step not in steps:
+            raise CheckpointError(f"run dir {run_dir} has no checkpoint at env step {step} "
+                                  f"(there are: {sorted(steps)})")
+        step, restored = ckpt.restore_parts(parts, step)
+    finally:
+        ckpt.close()
 
     if not is_installation:
         from mjxassembly.envs.pendulum import PendulumEnv

@@ -72,6 +72,14 @@ def test_checkpoint_holds_the_whole_training_state(tmp_path):
     assert not _leaves_equal(state.critic_params, state.target_critic_params)
     assert int(state.actor_opt_state.count) == int(state.grad_steps)
     assert float(jnp.abs(state.env_state.obs).sum()) > 0
+    # a policy's parts alone, without a template (mjxassembly.runs.load_run)
+    ckpt = SACCheckpointer(tmp_path)
+    step, parts = ckpt.restore_parts((("actor_params",), ("epoch",)))
+    with pytest.raises(CheckpointError, match="cannot read.*no_such_part"):
+        ckpt.restore_parts((("no_such_part",),))
+    ckpt.close()
+    assert step == N // 2 and int(parts["epoch"]) == N // 2
+    assert _leaves_equal(jax.tree.leaves(parts["actor_params"]), jax.tree.leaves(state.actor_params))
 
 
 def test_resume_with_a_different_network_names_the_run_dir(tmp_path):
