@@ -9,6 +9,7 @@ mean +- std over the seeds that reached it. Seeds of one size run one after anot
 process and share one compiled program; each size compiles its own (about 95 s on an H100).
 
     python benchmarks/network_sizes.py --sizes 400x300 --seeds 0 1 2 --steps 500000 --time-budget 540 --out runs/netsizes
+    python benchmarks/network_sizes.py --stop-at-30 --steps 40000 --time-budget 5400 --out DIR  # CPU
     python benchmarks/network_sizes.py --plot-only --out runs/netsizes
     python benchmarks/network_sizes.py --quick --out /tmp/netsizes   # CPU smoke test
 
@@ -104,7 +105,9 @@ def run_size(size: str, seeds, args, deadline) -> dict:
         key = jax.random.PRNGKey(seed)
         if compile_s is None:
             compile_s = sac_run.precompile(env, config, hook, key)
-        rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv", deadline)
+        stop = (lambda rows: reach(rows)["episodes_to_30"] is not None) if args.stop_at_30 else None
+        rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv",
+                                               deadline, stop)
         results[str(seed)] = {**reach(rows), **sac_run.run_summary(rows, stopped, env, config.num_envs, compile_s)}
         r = results[str(seed)]
         to30 = ("not reached" if r["episodes_to_30"] is None
@@ -167,6 +170,9 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) for all runs")
     sac_run.add_training_arguments(p)
     p.add_argument("--out", default="runs/network_sizes", help="output dir")
+    p.add_argument("--stop-at-30", action="store_true",
+                   help="end each run at the first chunk that reaches 30 %% (what is measured), "
+                        "so --steps only caps the runs that do not")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from results.json and the CSVs")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 64x64 and 64x64x64, seeds 0 1, 400 steps, 4 envs, c engine")

@@ -115,10 +115,13 @@ class Recorder:
             raise BudgetReached(f"wall budget reached after env step {step}")
 
 
-def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None):
+def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None,
+                   stop=None):
     """``sac.train(env, config, key=key, hook=hook)`` logged by a :class:`Recorder` to a fresh
-    ``csv_path`` (an old file is removed), wall seconds counted from this call. Returns
-    ``(rows, stopped)``: the recorder's rows and whether the wall budget ended the run."""
+    ``csv_path`` (an old file is removed), wall seconds counted from this call. ``stop``:
+    ``stop(rows) -> bool`` asked after every chunk; True ends the run there (e.g. once what
+    is measured has been reached). Returns ``(rows, stopped)``: the recorder's rows and
+    whether the wall budget ended the run."""
     from mjxassembly.sac import train
 
     csv = Path(csv_path)
@@ -126,7 +129,8 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
         csv.unlink()
     rec = Recorder(csv, time.perf_counter(), deadline)
     try:
-        train(env, config, progress_fn=rec, key=key, hook=hook)
+        train(env, config, progress_fn=rec, key=key, hook=hook,
+              stop=None if stop is None else lambda: stop(rec.rows))
     except BudgetReached:
         return rec.rows, True
     return rec.rows, False

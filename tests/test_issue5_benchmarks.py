@@ -58,6 +58,22 @@ def test_recorder_stops_before_a_chunk_would_pass_the_deadline(tmp_path):
     assert late.rows[0]["x"] == 1.0 and (tmp_path / "b.csv").read_text().startswith("step,x,wall_seconds")
 
 
+def test_train_recorded_ends_where_stop_says(tmp_path):
+    # network_sizes --stop-at-30: a run ends at the first chunk that reached what is measured
+    import jax
+    from sac_fixtures import ScriptedEnv
+
+    from mjxassembly.sac import SACConfig
+
+    config = SACConfig(num_envs=2, num_timesteps=400, batch_size=4, hidden_sizes=(4,),
+                       buffer_size=400, learning_starts=20, epochs_per_chunk=20, num_eval_envs=2,
+                       episode_length=1)
+    rows, stopped = sac_run.train_recorded(ScriptedEnv(), config, None, jax.random.PRNGKey(0),
+                                           tmp_path / "r.csv", stop=lambda rows: len(rows) == 3)
+    assert not stopped and [r["step"] for r in rows] == [40, 80, 120]  # of 400
+    assert len((tmp_path / "r.csv").read_text().splitlines()) == 1 + 3
+
+
 def test_network_size_parsing_reach_and_seed_statistics():
     assert network_sizes.parse_size("256x256x256") == (256, 256, 256)
     for bad in ("400-300", "0x64", ""):

@@ -860,9 +860,10 @@ def train(
         run_info: extra JSON-serialisable facts stored in each checkpoint's sidecar.
         devices: devices to split the env batch, buffer and minibatches over (the first ones of
             ``jax.devices()``); None: all. A checkpoint restores on any device count.
-        stop: asked after every chunk; True ends the run there, early, with a checkpoint (when
-            ``checkpoint_dir`` is given) from which ``resume`` continues exactly as if the run
-            had never stopped (``train.py`` sets it on SIGINT / SIGTERM).
+        stop: asked after every chunk (after ``progress_fn`` has its report); True ends the run
+            there, early, with a checkpoint (when ``checkpoint_dir`` is given) from which
+            ``resume`` continues exactly as if the run had never stopped (``train.py`` sets it
+            on SIGINT / SIGTERM).
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
@@ -965,7 +966,6 @@ def train(
                 )
                 level = int(m["training/lr_level"])
             final = epoch >= c.num_epochs
-            stopping = not final and stop is not None and stop()
             if final or (c.eval_interval and env_steps - last_eval >= c.eval_interval):
                 ev = trainer.evaluate(
                     state.actor_params, jax.random.fold_in(eval_key, eval_index), state.extra
@@ -973,13 +973,14 @@ def train(
                 metrics.update({k: float(v) for k, v in jax.device_get(ev).items()})
                 eval_index += 1
                 last_eval = env_steps
+            if progress_fn is not None:
+                progress_fn(env_steps, metrics)
+            stopping = not final and stop is not None and stop()  # sees this chunk's report
             if checkpointer is not None and (
                 final or stopping or (c.checkpoint_interval and env_steps - last_ckpt >= c.checkpoint_interval)
             ):
                 checkpointer.save(env_steps, state, sidecar(env_steps))
                 last_ckpt = env_steps
-            if progress_fn is not None:
-                progress_fn(env_steps, metrics)
             if stopping:
                 _log.info("stopped early at env step %d%s", env_steps,
                           f"; checkpoint in {checkpoint_dir}" if checkpointer else "")
