@@ -15,9 +15,9 @@ in progress with a checkpoint; --resume continues it exactly as if it had never 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
-import contextlib
 import logging
 import signal
 import sys
