@@ -599,7 +599,7 @@ class Trainer:
             policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
             random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
             explore = s.buffer.size < c.learning_starts
-            hook_explore = getattr(self.hook, "explore", lambda extra: None)(s.extra)
+            hook_explore = self._hook("explore")(s.extra)
             if hook_explore is not None:
                 explore = explore | hook_explore[:, None]
             action = jnp.where(explore, random_action, policy_action)
@@ -647,9 +647,7 @@ class Trainer:
             window = jax.tree.map(
                 lambda e, w: jnp.where(restart, e, w), EpisodeWindow.empty(c.success_window), window
             )
-            lr_success = getattr(self.hook, "lr_success", None)  # hooks may be duck-typed
-            rate, full = (window.success_rate(), window.full()) if lr_success is None else (
-                lr_success(extra, window))
+            rate, full = self._hook("lr_success")(extra, window)
             passed = sum((rate >= t).astype(jnp.int32) for t in c.lr_thresholds)
             level = jnp.where(restart, 0, s.lr_level)
             level = jnp.maximum(level, jnp.where(full, passed, 0))
@@ -763,17 +761,19 @@ class Trainer:
 
     # ----- evaluation ------------------------------------------------------------------------
 
+    def _hook(self, name: str):
+        """The hook's method ``name``, or `EpisodeHook`'s default for a hook (duck-typed, e.g.
+        `mjxassembly.curriculum.CurriculumHook`) that leaves it out."""
+        method = getattr(self.hook, name, None)
+        return method if method is not None else getattr(EpisodeHook, name).__get__(self.hook)
+
     def _evaluate(self, actor_params: Params, key: jax.Array, extra: Any = ()) -> dict:
         """Deterministic policy (tanh of the mean) on ``num_eval_envs`` fresh episodes of at
         most ``episode_length`` steps (started by the hook's ``eval_reset`` with ``extra``, if
         it has one); returns the mean return, length and success rate."""
         c = self.config
         keys = jax.random.split(key, c.num_eval_envs)
-        eval_reset = getattr(self.hook, "eval_reset", None)
-        if eval_reset is None:
-            state = jax.vmap(self.env.reset)(keys)
-        else:
-            state = eval_reset(self.env, extra, keys)
+        state = self._hook("eval_reset")(self.env, extra, keys)
         state = sharding.constrain_batch(state, self.mesh)
 
         def step(carry, _):
