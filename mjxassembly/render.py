@@ -328,11 +328,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="rollout --run: sample actions instead of the policy's mean")
     args = parser.parse_args(argv)
 
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
-
-    env = InstallationEnv(InstallationConfig(engine="c"))
     policy = vector = None
-    if args.run is not None:
+    if args.run is None:
+        from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+
+        env = InstallationEnv(InstallationConfig(engine="c"))
+    else:
         if args.what != "rollout":
             parser.error("--run goes with rollout")
         from mjxassembly import runs
@@ -347,8 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"stage {args.stage} of {args.run} trains {', '.join(vectors)}, not "
                          f"{', '.join(args.hardware)}")
         vector = vectors[wanted[0]]
-        policy = (lambda obs, k: run.policy(obs, k)) if args.stochastic else (
-            lambda obs, k: run.policy(obs))
+        policy = run.policy if args.stochastic else (lambda obs, k: run.policy(obs))
         print(f"rollout: {args.run} @ env step {run.step}, stage {args.stage}, {wanted[0]}")
     if args.what == "pickplace":
         traj = pick_and_place_trajectory(env, args.hardware)

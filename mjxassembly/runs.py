@@ -196,23 +196,24 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
     from mjxassembly.envs.installation import COLLISION_PAIRS
     from mjxassembly.envs.installation_task import FAILURE_NAMES
 
-    out["stage"] = run.stage_name(resolve_stage(run, stage))
+    index = resolve_stage(run, stage)
+    out["stage"] = run.stage_name(index)
     out["hardware"] = {}
-    for t, (name, vector) in enumerate(stage_vectors(run, stage).items()):
+    for t, (name, vector) in enumerate(stage_vectors(run, index).items()):
         if progress is not None:
             progress(f"stage {out['stage']}: {name}, {rounds * num_envs} episodes")
         res = _rollouts(fn, run.actor_params, vector, rounds, jax.random.fold_in(key, t))
         n = res["success"].size
-        k = int(res["success"].sum())
+        wins = int(res["success"].sum())
         causes = np.bincount(res["cause"][~res["success"]], minlength=max(FAILURE_NAMES) + 1)
+        pairs = {f"{a}-{b}": float(np.mean(res["collision_pairs"] >> bit & 1))
+                 for bit, (a, b) in enumerate(COLLISION_PAIRS)}
         out["hardware"][name] = {
             "episodes": n,
-            "success_rate": k / n,
-            "success_ci95": wilson_interval(k, n),
+            "success_rate": wins / n,
+            "success_ci95": wilson_interval(wins, n),
             "causes": {FAILURE_NAMES[c]: int(causes[c]) / n for c in FAILURE_NAMES if causes[c]},
-            "collisions": {f"{a}-{b}": share for (a, b), share in (
-                (pair, float(np.mean(res["collision_pairs"] >> k & 1)))
-                for k, pair in enumerate(COLLISION_PAIRS)) if share},
+            "collisions": {pair: share for pair, share in pairs.items() if share},
             "mean_length": float(res["length"].mean()),
             "mean_return": float(res["return"].mean()),
         }
