@@ -1,4 +1,5 @@
-"""Load the repo's scripts (``benchmarks/*.py``, ``evolve.py``) as modules in the tests."""
+"""Load the repo's scripts (``benchmarks/*.py``, ``train.py``, ``evolve.py``, ``evaluate.py``) as
+modules in the tests."""
 
 import importlib.util
 import pathlib

@@ -9,8 +9,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from script_modules import load
 
 from mjxassembly import report
+
+train_script = load("train.py")
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,9 +41,6 @@ def test_a_resume_from_an_older_checkpoint_drops_the_rows_it_trains_again(tmp_pa
 
 
 def test_train_cli_merges_the_curriculum_events_of_a_resumed_run(tmp_path):
-    sys.path.insert(0, str(ROOT))
-    import train as train_script
-
     path = tmp_path / "curriculum_events.json"
     first = [{"event": "start", "env_steps": 100, "stage": 0},
              {"event": "advance", "env_steps": 300, "stage": 1},
@@ -113,9 +113,6 @@ def test_train_cli_help():
 
 
 def test_train_cli_stop_request_handles_sigint_and_sigterm():
-    sys.path.insert(0, str(ROOT))
-    import train as train_script
-
     before = signal.getsignal(signal.SIGTERM)
     stop = train_script.StopRequest()
     with stop.installed():
@@ -128,9 +125,6 @@ def test_train_cli_stop_request_handles_sigint_and_sigterm():
 
 
 def test_train_cli_target_entropy_reaches_the_sac_config():
-    sys.path.insert(0, str(ROOT))
-    import train as train_script
-
     parser = train_script._parser()
     default = train_script._sac_config(parser.parse_args([]), "installation", "cpu")
     assert default.target_entropy is None  # the trainer then uses -|A| = -6
@@ -142,10 +136,6 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
     # train.py and benchmarks/sac_run.py both build from mjxassembly.sac.presets.sac_config:
     # the same flags give the same SAC, apart from the benchmark's whole-chunk rounding and
     # its 10 evaluations.
-    sys.path.insert(0, str(ROOT))
-    import train as train_script
-    from script_modules import load
-
     from mjxassembly.sac import presets
 
     sac_run = load("benchmarks/sac_run.py")

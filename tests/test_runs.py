@@ -2,23 +2,20 @@
 
 import dataclasses
 import json
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from script_modules import load
 
 from mjxassembly import curriculum as cgrls
 from mjxassembly import runs
 from mjxassembly.memory import CheckpointError, SACCheckpointer
 from mjxassembly.sac import SACConfig, get_trainer, make_networks
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-import evaluate as evaluate_script  # noqa: E402
-import train as train_script  # noqa: E402
+evaluate_script = load("evaluate.py")
+train_script = load("train.py")
 
 
 @pytest.fixture(scope="module")
