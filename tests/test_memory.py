@@ -26,9 +26,14 @@ def _leaves_equal(a, b):
     return len(la) == len(lb) and all(np.array_equal(x, y) for x, y in zip(la, lb))
 
 
-def test_resume_is_exact(tmp_path):
+@pytest.fixture(scope="module")
+def straight():
+    """Actor parameters of the N-step run without a stop, which the split runs must equal."""
+    return train(PENDULUM, pendulum_config(num_timesteps=N))[0]
+
+
+def test_resume_is_exact(tmp_path, straight):
     config = pendulum_config(num_timesteps=N)
-    straight, _ = train(PENDULUM, config)
     half = dataclasses.replace(config, num_timesteps=N // 2)
     train(PENDULUM, half, checkpoint_dir=str(tmp_path))
     ckpt = SACCheckpointer(tmp_path)
@@ -43,10 +48,9 @@ def test_resume_is_exact(tmp_path):
     assert _leaves_equal(straight, resumed)  # bitwise, not just close
 
 
-def test_stop_request_checkpoints_and_resume_is_exact(tmp_path):
+def test_stop_request_checkpoints_and_resume_is_exact(tmp_path, straight):
     # train.py's Ctrl-C / SIGTERM path: stop() asked after each chunk (500 env steps here)
     config = pendulum_config(num_timesteps=N)
-    straight, _ = train(PENDULUM, config)
     asked = []
     _, metrics = train(PENDULUM, config, checkpoint_dir=str(tmp_path),
                        stop=lambda: asked.append(1) or True)
