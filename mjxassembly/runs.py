@@ -165,6 +165,7 @@ def stage_vectors(run: Run, stage: str | int | None = "final") -> dict[str, jax.
 
 def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
              num_envs: int = 64, deterministic: bool = True, seed: int = 0,
+             still_baseline: bool = False,
              progress: Callable[[str], None] | None = None) -> dict:
     """The policy's outcome on fresh episodes, per hardware of ``stage`` (curriculum runs; see
     :func:`resolve_stage`) or overall (Pendulum).
@@ -173,12 +174,22 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
     from that stage's sub-curricula (no replay of earlier stages), run in rounds of
     ``num_envs`` envs for one episode each (``episode_length`` steps at most).
 
+    ``still_baseline`` also runs the same starts with UR5e-1 held still (zero actions), which
+    tells the collisions UR5e-2's scripted move would cause anyway from those the policy
+    makes: per hardware, ``"still_arm": {"collision_rate"`` (share of starts where the still
+    arm is hit or touches something), ``"median_collision_step"`` (over those),
+    ``"success_if_hit"``, ``"success_otherwise"`` (the policy's success rate on the starts
+    where the still arm collides, and on the others; None where there are none)``}``.
+
     Returns:
         ``{"run_dir", "step", "stage", "deterministic", "episodes", "hardware": {name:
         {"episodes", "success_rate", "success_ci95", "causes": {cause: share},
         "collisions": {"<group>-<group>": share of episodes that collided so}, "mean_length",
-        "mean_return"}}}`` (Pendulum: ``"return"`` instead of
-        ``"hardware"``). ``success_ci95`` is the Wilson 95 % interval.
+        "mean_return", "collision_distance_mm"}}}`` (Pendulum: ``"return"`` instead of
+        ``"hardware"``). ``success_ci95`` is the Wilson 95 % interval;
+        ``collision_distance_mm`` the quartiles ``[25, 50, 75 %]`` of the tool's distance to
+        the nearest connector in the step before each collision (None without collisions):
+        how close the collisions came to success (``"success_distance_mm"``).
     """
     if episodes < 1 or num_envs < 1:
         raise ValueError(f"need episodes >= 1 and num_envs >= 1, got {episodes}, {num_envs}")
@@ -194,15 +205,17 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         return out
 
     from mjxassembly.envs.installation import COLLISION_PAIRS
-    from mjxassembly.envs.installation_task import FAILURE_NAMES
+    from mjxassembly.envs.installation_task import FAILURE_NAMES, FailureCause
 
     index = resolve_stage(run, stage)
     out["stage"] = run.stage_name(index)
+    out["success_distance_mm"] = 1000.0 * run.env.config.success_distance
     out["hardware"] = {}
     for t, (name, vector) in enumerate(stage_vectors(run, index).items()):
         if progress is not None:
             progress(f"stage {out['stage']}: {name}, {rounds * num_envs} episodes")
-        res = _rollouts(fn, run.actor_params, vector, rounds, jax.random.fold_in(key, t))
+        key_hw = jax.random.fold_in(key, t)
+        res = _rollouts(fn, run.actor_params, vector, rounds, key_hw)
         n = res["success"].size
         wins = int(res["success"].sum())
         causes = np.bincount(res["cause"][~res["success"]], minlength=max(FAILURE_NAMES) + 1)
@@ -216,22 +229,45 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             "collisions": {pair: share for pair, share in pairs.items() if share},
             "mean_length": float(res["length"].mean()),
             "mean_return": float(res["return"].mean()),
+            "collision_distance_mm": _quartiles_mm(
+                res["end_distance"][res["cause"] == FailureCause.COLLISION]),
         }
+        if still_baseline:
+            still = _rollouts(fn, run.actor_params, vector, rounds, key_hw, still=True)
+            hit = still["cause"] == FailureCause.COLLISION
+            rate = lambda m: float(res["success"][m].mean()) if m.any() else None  # noqa: E731
+            out["hardware"][name]["still_arm"] = {
+                "collision_rate": float(hit.mean()),
+                "median_collision_step": float(np.median(still["length"][hit])) if hit.any() else None,
+                "success_if_hit": rate(hit),
+                "success_otherwise": rate(~hit),
+            }
     return out
+
+
+def _quartiles_mm(distances: np.ndarray) -> list[float] | None:
+    if distances.size == 0:
+        return None
+    return [float(q) for q in np.percentile(distances * 1000.0, [25, 50, 75])]
 
 
 @functools.lru_cache(maxsize=8)
 def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
-    """Jitted ``fn(actor_params, key, vector) -> outcome``: the first episode of ``num_envs``
-    envs started from the curriculum ``vector [144]`` (``has_cause``; ignored without):
-    success, end cause, the contact pairs of a collision (bits of
-    `installation.COLLISION_PAIRS`), length and return per env. One compile serves every hardware of a
-    stage and every later call with the same env and config."""
+    """Jitted ``fn(actor_params, key, vector, still) -> outcome``: the first episode of
+    ``num_envs`` envs started from the curriculum ``vector [144]`` (``has_cause``; ignored
+    without): success, end cause, the contact pairs of a collision (bits of
+    `installation.COLLISION_PAIRS`), length and return per env, and (``has_cause``) the tool's
+    distance to the nearest connector at the start and in the state the episode's last
+    transition started from (``start_distance``, ``end_distance``; the state it ended in is
+    replaced by the auto-reset). ``still`` (a bool array) replaces the policy by
+    zero actions: UR5e-1 holds its start pose from the same starts (the starts depend on
+    ``key`` alone). One compile serves every hardware of a stage, both modes and every later
+    call with the same env and config."""
     length = sac.episode_length
     policy = _inference(sac, env)
 
     @jax.jit
-    def fn(actor_params, key, vector):
+    def fn(actor_params, key, vector, still):
         key_reset, key_run = jax.random.split(key)
         keys = jax.random.split(key_reset, num_envs)
         if has_cause:
@@ -239,10 +275,14 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
         else:
             state = jax.vmap(env.reset)(keys)
         zeros = jnp.zeros((num_envs,), jnp.float32)
+        distance = jax.vmap(env.connector_distance) if has_cause else (lambda s: zeros)
+        start_distance = distance(state)
 
         def step(carry, k):
-            state, alive, ret, steps, success, cause, pairs = carry
+            state, alive, ret, steps, success, cause, pairs, end_distance = carry
             action = policy(actor_params, state.obs, None if deterministic else k)
+            action = jnp.where(still, 0.0, action)
+            before = distance(state)
             state = jax.vmap(env.step)(state, action)
             ret = ret + alive * state.reward
             steps = steps + alive
@@ -251,22 +291,26 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
                 success = jnp.where(ended, state.metrics["success"] > 0, success)
                 cause = jnp.where(ended, state.metrics["failure_cause"].astype(jnp.int32), cause)
                 pairs = jnp.where(ended, state.metrics["collision_pairs"].astype(jnp.int32), pairs)
+            end_distance = jnp.where(alive > 0, before, end_distance)
             alive = alive * (1.0 - (state.done > 0))
-            return (state, alive, ret, steps, success, cause, pairs), None
+            return (state, alive, ret, steps, success, cause, pairs, end_distance), None
 
         ints = jnp.zeros((num_envs,), jnp.int32)
-        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints)
-        (_, _, ret, steps, success, cause, pairs), _ = jax.lax.scan(
+        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints, zeros)
+        (_, _, ret, steps, success, cause, pairs, end_distance), _ = jax.lax.scan(
             step, init, jax.random.split(key_run, length))
         return {"return": ret, "length": steps, "success": success, "cause": cause,
-                "collision_pairs": pairs}
+                "collision_pairs": pairs, "start_distance": start_distance,
+                "end_distance": end_distance}
 
     return fn
 
 
-def _rollouts(fn, actor_params, vector, rounds: int, key: jax.Array) -> dict[str, np.ndarray]:
+def _rollouts(fn, actor_params, vector, rounds: int, key: jax.Array,
+              still: bool = False) -> dict[str, np.ndarray]:
     """``rounds`` calls of an `_episode_fn`, concatenated (numpy ``[rounds * num_envs]``)."""
-    outs = [jax.device_get(fn(actor_params, k, vector)) for k in jax.random.split(key, rounds)]
+    outs = [jax.device_get(fn(actor_params, k, vector, jnp.asarray(still)))
+            for k in jax.random.split(key, rounds)]
     return {k: np.concatenate([np.asarray(o[k]) for o in outs]) for k in outs[0]}
 
 

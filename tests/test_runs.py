@@ -120,6 +120,38 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
     assert "stage 11" in table and all(name in table for name in vectors)
 
 
+def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded):
+    run = task2_loaded
+    vector = runs.stage_vectors(run, "final")["hinge_track"]
+    fn = runs._episode_fn(run.env, run.sac, True, 2, True)  # evaluate's cached compile
+    key = jax.random.PRNGKey(3)
+    moving = runs._rollouts(fn, run.actor_params, vector, 2, key)
+    still = runs._rollouts(fn, run.actor_params, vector, 2, key, still=True)
+    np.testing.assert_array_equal(moving["start_distance"], still["start_distance"])  # same starts
+    assert len(set(np.round(moving["start_distance"], 6))) == 4  # four different starts
+    # a still UR5e-1 keeps the tool where it started (up to the physics' settling)
+    np.testing.assert_allclose(still["end_distance"], still["start_distance"], atol=2e-3)
+    assert np.all(still["return"] != moving["return"])  # the policy did act in the other run
+
+    result = runs.evaluate(run, "final", episodes=3, num_envs=2, still_baseline=True)
+    plain = runs.evaluate(run, "final", episodes=3, num_envs=2)
+    for name, h in result["hardware"].items():
+        assert {k: v for k, v in h.items() if k != "still_arm"} == plain["hardware"][name]
+        st = h["still_arm"]
+        hit = st["collision_rate"] * h["episodes"]
+        assert hit == pytest.approx(round(hit))
+        # the policy's successes split over the starts where the still arm collides and the rest
+        wins = sum(rate * n for rate, n in ((st["success_if_hit"], hit),
+                                            (st["success_otherwise"], h["episodes"] - hit))
+                   if rate is not None)
+        assert wins == pytest.approx(h["success_rate"] * h["episodes"])
+        assert (st["median_collision_step"] is None) == (hit == 0)
+        q = h["collision_distance_mm"]
+        assert (q is None) == ("collision" not in h["causes"])
+        assert q is None or 0 <= q[0] <= q[1] <= q[2]
+    assert "still UR5e-1 collides in" in evaluate_script.format_result(result)
+
+
 def test_wilson_interval():
     # hand-computed: 8 of 10, z = 1.96 -> centre 0.7167, half-width 0.2265
     lo, hi = runs.wilson_interval(8, 10)

@@ -1050,6 +1050,12 @@ class InstallationEnv(Env):
             pos[..., 1:, :] = np.einsum("...ij,...nj->...ni", rot[..., 0, :, :], pos[..., 1:, :])
         return pos, rot
 
+    def connector_distance(self, state: State) -> jax.Array:
+        """[] m: distance of UR5e-1's tool centre to the nearest connector of the episode's
+        hardware in ``state`` (the ``D_ec`` of Eq. 3-9; success below
+        ``config.success_distance``). For analysis, e.g. how close a collision came to success."""
+        return self._reward_terms(state.data, state.task.episode)["min_distance"]
+
     # --- reset -----------------------------------------------------------------------------
 
     def reset(self, rng: jax.Array, curriculum: jax.Array | None = None) -> State:
