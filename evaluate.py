@@ -63,6 +63,8 @@ def format_result(result: dict) -> str:
         ends = ", ".join(f"{c} {v:.1%}" for c, v in h["causes"].items()) or "-"
         if h.get("collisions"):
             ends += " (" + ", ".join(f"{p} {v:.1%}" for p, v in h["collisions"].items()) + ")"
+        if h.get("invalid_starts"):
+            ends += f"; {h['invalid_starts']} resets without a valid start left out"
         if h.get("collision_distance_mm"):
             q = h["collision_distance_mm"]
             ends += f"; collisions at {q[0]:.0f}/{q[1]:.0f}/{q[2]:.0f} mm from a connector"

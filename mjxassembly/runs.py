@@ -183,10 +183,12 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
 
     Returns:
         ``{"run_dir", "step", "stage", "deterministic", "episodes", "hardware": {name:
-        {"episodes", "success_rate", "success_ci95", "causes": {cause: share},
+        {"episodes", "invalid_starts", "success_rate", "success_ci95", "causes": {cause: share},
         "collisions": {"<group>-<group>": share of episodes that collided so}, "mean_length",
         "mean_return", "collision_distance_mm"}}}`` (Pendulum: ``"return"`` instead of
-        ``"hardware"``). ``success_ci95`` is the Wilson 95 % interval;
+        ``"hardware"``). ``invalid_starts``: resets that found no valid start in
+        ``reset_rounds x reset_candidates`` draws (left out of every other entry, whose
+        ``episodes`` are the rest). ``success_ci95`` is the Wilson 95 % interval;
         ``collision_distance_mm`` the quartiles ``[25, 50, 75 %]`` of the tool's distance to
         the nearest connector in the step before each collision (None without collisions):
         how close the collisions came to success (``"success_distance_mm"``).
@@ -216,13 +218,19 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             progress(f"stage {out['stage']}: {name}, {rounds * num_envs} episodes")
         key_hw = jax.random.fold_in(key, t)
         res = _rollouts(fn, run.actor_params, vector, rounds, key_hw)
+        valid = ~res["reset_failed"]  # a start the env could not draw is no episode of the task
+        res = {k: v[valid] for k, v in res.items()}
         n = res["success"].size
+        if n == 0:
+            raise ValueError(f"stage {out['stage']}, {name}: none of {valid.size} resets found a "
+                             "valid start (a curriculum that admits none?)")
         wins = int(res["success"].sum())
         causes = np.bincount(res["cause"][~res["success"]], minlength=max(FAILURE_NAMES) + 1)
         pairs = {f"{a}-{b}": float(np.mean(res["collision_pairs"] >> bit & 1))
                  for bit, (a, b) in enumerate(COLLISION_PAIRS)}
         out["hardware"][name] = {
             "episodes": n,
+            "invalid_starts": int((~valid).sum()),
             "success_rate": wins / n,
             "success_ci95": wilson_interval(wins, n),
             "causes": {FAILURE_NAMES[c]: int(causes[c]) / n for c in FAILURE_NAMES if causes[c]},
@@ -234,6 +242,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         }
         if still_baseline:
             still = _rollouts(fn, run.actor_params, vector, rounds, key_hw, still=True)
+            still = {k: v[valid] for k, v in still.items()}
             hit = still["cause"] == FailureCause.COLLISION
             rate = lambda m: float(res["success"][m].mean()) if m.any() else None  # noqa: E731
             out["hardware"][name]["still_arm"] = {
@@ -259,7 +268,8 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     `installation.COLLISION_PAIRS`), length and return per env, and (``has_cause``) the tool's
     distance to the nearest connector at the start and in the state the episode's last
     transition started from (``start_distance``, ``end_distance``; the state it ended in is
-    replaced by the auto-reset). ``still`` (a bool array) replaces the policy by
+    replaced by the auto-reset), and whether the reset found no valid start
+    (``reset_failed``, see ``InstallationConfig.reset_rounds``). ``still`` (a bool array) replaces the policy by
     zero actions: UR5e-1 holds its start pose from the same starts (the starts depend on
     ``key`` alone). One compile serves every hardware of a stage, both modes and every later
     call with the same env and config."""
@@ -275,6 +285,7 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
         else:
             state = jax.vmap(env.reset)(keys)
         zeros = jnp.zeros((num_envs,), jnp.float32)
+        reset_failed = state.metrics.get("reset_failed", zeros) > 0  # no valid start drawn
         distance = jax.vmap(env.connector_distance) if has_cause else (lambda s: zeros)
         start_distance = distance(state)
 
@@ -301,7 +312,7 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
             step, init, jax.random.split(key_run, length))
         return {"return": ret, "length": steps, "success": success, "cause": cause,
                 "collision_pairs": pairs, "start_distance": start_distance,
-                "end_distance": end_distance}
+                "end_distance": end_distance, "reset_failed": reset_failed}
 
     return fn
 

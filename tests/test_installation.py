@@ -115,9 +115,34 @@ def test_hardware_must_rest_on_its_frame_member(env, fns):
     arms = {"tool_x": 0.15, "ur2_moves": True, "ur2_x": -0.1, "ur2_z": -0.2}
     bad = reset(_keys(), _curricula(ramp={"hardware_z": 0.1, **arms}))
     assert np.all(np.asarray(bad.metrics["reset_failed"]) == 1)
-    assert np.all(np.asarray(bad.metrics["reset_rejections"]) == env.config.reset_candidates)
+    assert np.all(np.asarray(bad.metrics["reset_rejections"])
+                  == env.config.reset_candidates * env.config.reset_rounds)
     good = reset(_keys(), _curricula(ramp={"hardware_z": -0.1, **arms}))
     assert np.all(np.asarray(good.metrics["reset_failed"]) == 0)
+
+
+def test_reset_draws_more_rounds_until_a_start_is_valid(env, fns):
+    # The ramp drawn along the sill over a range of which only the first 10 mm of 70 are valid
+    # (the rest sits inside the lock-side jamb): a round of 8 draws is all invalid about a
+    # third of the time, and then the next rounds find a valid start.
+    reset, _ = fns
+    n = env.config.reset_candidates
+    k = task.HARDWARE.index("ramp")
+    hi = float(env._geo.shift_range[k][1])
+    arms = {"tool_x": 0.15, "ur2_moves": True, "ur2_x": -0.1, "ur2_z": -0.2}
+    curricula = _curricula(ramp={"hardware_z": (hi - 0.01, hi + 0.06), **arms})
+    round0 = jax.jit(jax.vmap(lambda key, c: env._candidates(jax.random.split(key, 4)[0], c, n)[1]))
+    rejections0, rejections = [], []
+    for seed in range(8):
+        rejections0.append(np.asarray(round0(_keys(seed), curricula)))
+        state = reset(_keys(seed), curricula)
+        assert np.all(np.asarray(state.metrics["reset_failed"]) == 0)
+        rejections.append(np.asarray(state.metrics["reset_rejections"]))
+    rejections0, rejections = np.concatenate(rejections0), np.concatenate(rejections)
+    failed0 = rejections0 == n  # no valid draw in round 0
+    assert 3 <= failed0.sum() <= 29  # the loop is exercised, and round 0 alone often suffices
+    np.testing.assert_array_equal(rejections[~failed0], rejections0[~failed0])  # round 0 as before
+    assert np.all(rejections[failed0] >= n) and np.all(rejections < n * env.config.reset_rounds)
 
 
 def test_observation_decodes_to_the_physics_state(env, fns):

@@ -106,7 +106,7 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
     result = runs.evaluate(run, "final", episodes=3, num_envs=2)  # two rounds of two envs
     assert result["stage"] == "11" and result["episodes"] == 4
     for name, h in result["hardware"].items():
-        assert h["episodes"] == 4
+        assert h["episodes"] + h["invalid_starts"] == 4
         assert h["success_rate"] + sum(h["causes"].values()) == pytest.approx(1.0)
         # every collision names at least one pair; pairs only with collisions
         assert (sum(h["collisions"].values()) >= h["causes"].get("collision", 0.0) - 1e-9

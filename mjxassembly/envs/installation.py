@@ -17,8 +17,10 @@ Episode (Sec. 3.4.2, 3.4.5, Figs. 19-20):
   drawn ``hardware_z`` (not inside a jamb, not off the sill: ``_shift_range``, computed once
   from MuJoCo signed distances, since hardware and frame never collide in the simulation).
   ``reset_candidates`` draws are evaluated at once (vmapped) and
-  the first valid one is taken (rejection sampling with a bound); ``metrics["reset_rejections"]``
-  counts the invalid draws before it.
+  the first valid one is taken (rejection sampling with a bound: up to ``reset_rounds`` such
+  rounds); ``metrics["reset_rejections"]`` counts the invalid draws before it, and
+  ``metrics["reset_failed"]`` is 1 if no draw of any round was valid (the start is then the
+  first, invalid draw: a curriculum that admits no valid start).
 * **step** scales the action ``(Vx, Vy, Vz, Rx, Ry, Rz)`` in [-1, 1] (Eq. 3-8) to the speed
   limits, turns it into joint velocities by damped least squares
   (:func:`mjxassembly.kinematics.velocity_ik`), integrates them into the position-servo
@@ -186,6 +188,12 @@ class InstallationConfig:
     (-1, 1) without a hard clip."""
     reset_candidates: int = 8
     """Initial-state draws evaluated at once by :meth:`InstallationEnv.reset`."""
+    reset_rounds: int = 4
+    """Rounds of ``reset_candidates`` draws :meth:`InstallationEnv.reset` tries at most until
+    one is valid (a ``lax.while_loop``: a batch runs as many rounds as its hardest env needs,
+    mostly one). In the last stages most draws are rejected: at Task 2's stage 11 all 8 draws
+    of one round were invalid for about 1 % of hinge-track resets (the arms' start poses
+    interpenetrating by up to 44 mm), which one round handed on as the start."""
     candidates_per_step: int = 1
     """Draws in progress at once for the next episode's start (see the module docstring)."""
     ik_iterations: int = 30
@@ -230,8 +238,8 @@ class InstallationConfig:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if self.engine not in (None,) + physics.ENGINES:
             raise ValueError(f"engine must be None or one of {physics.ENGINES}, got {self.engine!r}")
-        for name in ("substeps", "max_steps", "reset_candidates", "candidates_per_step", "ik_iterations",
-                     "ik_iterations_per_step"):
+        for name in ("substeps", "max_steps", "reset_candidates", "reset_rounds", "candidates_per_step",
+                     "ik_iterations", "ik_iterations_per_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
@@ -908,6 +916,26 @@ class InstallationEnv(Env):
         rejections = jnp.where(any_valid, first, n).astype(jnp.float32)
         return pick(first), rejections, pick(second), jnp.any(later), any_valid
 
+    def _candidate_rounds(self, key, curriculum):
+        """`_candidates` in up to ``reset_rounds`` rounds (round 0 with ``key`` itself, round r
+        with ``fold_in(key, r)``) until one draw is valid; same returns, ``rejections``
+        counting the invalid draws of every round before (``reset_rounds x reset_candidates``
+        and the last round's first draw when none was valid). One copy of the draws in the
+        program: the loop runs round 0 too."""
+        n, rounds = self.config.reset_candidates, self.config.reset_rounds
+        shapes = jax.eval_shape(lambda k, c: self._candidates(k, c, n), key, curriculum)
+        init = (jnp.int32(0), jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes))
+
+        def body(carry):
+            r, _ = carry
+            k = jnp.where(r == 0, key, jax.random.fold_in(key, r))
+            start, rejections, second, has_second, any_valid = self._candidates(k, curriculum, n)
+            return r + 1, (start, rejections + (r * n).astype(jnp.float32), second, has_second,
+                           any_valid)
+
+        _, out = jax.lax.while_loop(lambda c: (c[0] < rounds) & ~c[1][4], body, init)
+        return out
+
     def _unforwarded(self, draws, data):
         """Physics states ``[n]`` of the draws' configurations as :meth:`physics.Model.reset`
         builds them before its forward pass (zero velocity, time, activations and warm start),
@@ -1063,8 +1091,7 @@ class InstallationEnv(Env):
         :func:`~mjxassembly.envs.installation_task.default_curriculum`)."""
         curriculum = self._check_curriculum(curriculum)
         key_cand, key_obs, key_next, key_draw = jax.random.split(rng, 4)
-        start, rejections, second, has_second, any_valid = self._candidates(
-            key_cand, curriculum, self.config.reset_candidates)
+        start, rejections, second, has_second, any_valid = self._candidate_rounds(key_cand, curriculum)
         start = start.replace(episode=start.episode.replace(rejections=rejections))
         second = _select(has_second, second, start)
         obs = self.observe(start.data, start.episode, key_obs)
