@@ -40,8 +40,8 @@ def test_load_run_restores_the_checkpointed_actor(pendulum_run):
     obs = jax.random.normal(jax.random.PRNGKey(2), (5, run.env.observation_size))
     mean, _ = trainer.networks.actor_apply(state.actor_params, obs)
     np.testing.assert_allclose(run.policy(obs), jnp.tanh(mean), rtol=1e-6)
-    result = runs.evaluate(run, episodes=3, num_envs=3)
-    assert result["episodes"] == 3 and np.isfinite(result["return"]["mean"])
+    result = runs.evaluate(run, episodes=3, num_envs=2)  # two rounds of two envs
+    assert result["episodes"] == 4 and np.isfinite(result["return"]["mean"])
     assert "return" in evaluate_script.format_result(result)
 
 
@@ -98,15 +98,22 @@ def test_load_run_rebuilds_the_curriculum_of_the_checkpoint(task2_run, task2_loa
         np.testing.assert_array_equal(np.asarray(a), b)
 
 
-def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
+@pytest.fixture(scope="module")
+def final_evaluation(task2_loaded):
+    """Two episodes per hardware of the final stage (one round of two envs), with the still-arm
+    replay."""
+    return runs.evaluate(task2_loaded, "final", episodes=2, num_envs=2, still_baseline=True)
+
+
+def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evaluation):
     run = task2_loaded
     vectors = runs.stage_vectors(run, "final")
     assert list(vectors) == ["hinge_track", "operator", "ramp"]  # Task 2's final stage
     assert list(runs.stage_vectors(run, "1")) == ["hinge_track", "operator"]  # no ramp yet
-    result = runs.evaluate(run, "final", episodes=3, num_envs=2)  # two rounds of two envs
-    assert result["stage"] == "11" and result["episodes"] == 4
+    result = final_evaluation
+    assert result["stage"] == "11" and result["episodes"] == 2
     for name, h in result["hardware"].items():
-        assert h["episodes"] + h["invalid_starts"] == 4
+        assert h["episodes"] + h["invalid_starts"] == 2
         assert h["success_rate"] + sum(h["causes"].values()) == pytest.approx(1.0)
         # every collision names at least one pair; pairs only with collisions
         assert (sum(h["collisions"].values()) >= h["causes"].get("collision", 0.0) - 1e-9
@@ -114,18 +121,20 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded):
         assert 1 <= h["mean_length"] <= run.sac.episode_length
         lo, hi = h["success_ci95"]
         assert 0 <= lo <= h["success_rate"] <= hi <= 1
-    again = runs.evaluate(run, "final", episodes=3, num_envs=2)
-    assert again == result  # same seed, same episodes
+    # same seed, same episodes; the still-arm replay leaves the policy's numbers alone
+    again = runs.evaluate(run, "final", episodes=2, num_envs=2)
+    assert again == {**result, "hardware": {name: {k: v for k, v in h.items() if k != "still_arm"}
+                                            for name, h in result["hardware"].items()}}
     table = evaluate_script.format_result(result)
     assert "stage 11" in table and all(name in table for name in vectors)
 
 
-def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded):
+def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, final_evaluation):
     run = task2_loaded
     vector = runs.stage_vectors(run, "final")["hinge_track"]
     fn = runs._episode_fn(run.env, run.sac, True, 2, True)  # evaluate's cached compile
     key = jax.random.PRNGKey(3)
-    moving = runs._rollouts(fn, run.actor_params, vector, 2, key)
+    moving = runs._rollouts(fn, run.actor_params, vector, 2, key)  # two rounds of two envs
     still = runs._rollouts(fn, run.actor_params, vector, 2, key, still=True)
     np.testing.assert_array_equal(moving["start_distance"], still["start_distance"])  # same starts
     assert len(set(np.round(moving["start_distance"], 6))) == 4  # four different starts
@@ -133,10 +142,8 @@ def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded):
     np.testing.assert_allclose(still["end_distance"], still["start_distance"], atol=2e-3)
     assert np.all(still["return"] != moving["return"])  # the policy did act in the other run
 
-    result = runs.evaluate(run, "final", episodes=3, num_envs=2, still_baseline=True)
-    plain = runs.evaluate(run, "final", episodes=3, num_envs=2)
+    result = final_evaluation
     for name, h in result["hardware"].items():
-        assert {k: v for k, v in h.items() if k != "still_arm"} == plain["hardware"][name]
         st = h["still_arm"]
         hit = st["collision_rate"] * h["episodes"]
         assert hit == pytest.approx(round(hit))
