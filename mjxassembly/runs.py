@@ -219,7 +219,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         key_hw = jax.random.fold_in(key, t)
         res = _rollouts(fn, run.actor_params, vector, rounds, key_hw)
         valid = ~res["reset_failed"]  # a start the env could not draw is no episode of the task
-        res = {k: v[valid] for k, v in res.items()}
+        res = _select_envs(res, valid)
         n = res["success"].size
         if n == 0:
             raise ValueError(f"stage {out['stage']}, {name}: none of {valid.size} resets found a "
@@ -242,16 +242,21 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         }
         if still_baseline:
             still = _rollouts(fn, run.actor_params, vector, rounds, key_hw, still=True)
-            still = {k: v[valid] for k, v in still.items()}
+            still = _select_envs(still, valid)
             hit = still["cause"] == FailureCause.COLLISION
             rate = lambda m: float(res["success"][m].mean()) if m.any() else None  # noqa: E731
             out["hardware"][name]["still_arm"] = {
                 "collision_rate": float(hit.mean()),
-                "median_collision_step": float(np.median(still["length"][hit])) if hit.any() else None,
+                "median_collision_step": (float(np.median(still["length"][hit])) if hit.any()
+                                          else None),
                 "success_if_hit": rate(hit),
                 "success_otherwise": rate(~hit),
             }
     return out
+
+
+def _select_envs(res: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: v[mask] for k, v in res.items()}
 
 
 def _quartiles_mm(distances: np.ndarray) -> list[float] | None:
@@ -269,9 +274,9 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     distance to the nearest connector at the start and in the state the episode's last
     transition started from (``start_distance``, ``end_distance``; the state it ended in is
     replaced by the auto-reset), and whether the reset found no valid start
-    (``reset_failed``, see ``InstallationConfig.reset_rounds``). ``still`` (a bool array) replaces the policy by
-    zero actions: UR5e-1 holds its start pose from the same starts (the starts depend on
-    ``key`` alone). One compile serves every hardware of a stage, both modes and every later
+    (``reset_failed``, see ``InstallationConfig.reset_rounds``). ``still`` (a bool array)
+    replaces the policy by zero actions: UR5e-1 holds its start pose from the same starts (the
+    starts depend on ``key`` alone). One compile serves every hardware of a stage, both modes and every later
     call with the same env and config."""
     length = sac.episode_length
     policy = _inference(sac, env)

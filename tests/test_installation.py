@@ -131,6 +131,7 @@ def test_reset_draws_more_rounds_until_a_start_is_valid(env, fns):
     hi = float(env._geo.shift_range[k][1])
     arms = {"tool_x": 0.15, "ur2_moves": True, "ur2_x": -0.1, "ur2_z": -0.2}
     curricula = _curricula(ramp={"hardware_z": (hi - 0.01, hi + 0.06), **arms})
+    # round 0 alone, from the key reset gives its draws (the first of its four)
     round0 = jax.jit(jax.vmap(lambda key, c: env._candidates(jax.random.split(key, 4)[0], c, n)[1]))
     rejections0, rejections = [], []
     for seed in range(8):

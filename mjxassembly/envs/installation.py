@@ -19,8 +19,8 @@ Episode (Sec. 3.4.2, 3.4.5, Figs. 19-20):
   ``reset_candidates`` draws are evaluated at once (vmapped) and
   the first valid one is taken (rejection sampling with a bound: up to ``reset_rounds`` such
   rounds); ``metrics["reset_rejections"]`` counts the invalid draws before it, and
-  ``metrics["reset_failed"]`` is 1 if no draw of any round was valid (the start is then the
-  first, invalid draw: a curriculum that admits no valid start).
+  ``metrics["reset_failed"]`` is 1 if no draw of any round was valid (the start is then an
+  invalid draw, the last round's first: a curriculum that admits no valid start).
 * **step** scales the action ``(Vx, Vy, Vz, Rx, Ry, Rz)`` in [-1, 1] (Eq. 3-8) to the speed
   limits, turns it into joint velocities by damped least squares
   (:func:`mjxassembly.kinematics.velocity_ik`), integrates them into the position-servo
@@ -238,8 +238,8 @@ class InstallationConfig:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if self.engine not in (None,) + physics.ENGINES:
             raise ValueError(f"engine must be None or one of {physics.ENGINES}, got {self.engine!r}")
-        for name in ("substeps", "max_steps", "reset_candidates", "reset_rounds", "candidates_per_step",
-                     "ik_iterations", "ik_iterations_per_step"):
+        for name in ("substeps", "max_steps", "reset_candidates", "reset_rounds",
+                     "candidates_per_step", "ik_iterations", "ik_iterations_per_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
