@@ -60,8 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--bootstrap-truncation", choices=("on", "off"),
                    help="bootstrap through time-limit ends (installation: off, the 100-step "
                         "limit is terminal as in the thesis; pendulum: on)")
-    p.add_argument("--shuffle-connectors", choices=("on", "off"), default="on",
-                   help="shuffle the 29 connector rows of every observation (thesis Sec. 3.4.5)")
+    p.add_argument("--connector-order", choices=("shuffle", "sorted", "fixed"), default="shuffle",
+                   help="order of the 29 connector rows of every observation: 'shuffle' = a "
+                        "new random order every step (thesis Sec. 3.4.5), 'sorted' = nearest "
+                        "first, 'fixed' = the scene's (see InstallationConfig.connector_order)")
     p.add_argument("--observation", choices=("task", "thesis"), default="task",
                    help="observation encoding: 'thesis' = Eq. 3-5 as printed; 'task' (default) "
                         "= tanh-scaled relative positions, orientations against the suction "
@@ -70,6 +72,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="axes of UR5e-1's action twist and of the observed relative positions: "
                         "'world' (default, the thesis) or 'tool' (the suction tool's own; see "
                         "InstallationConfig.frame)")
+    p.add_argument("--shaping-target", choices=("best", "nearest"), default="best",
+                   help="connector the reward's shaping terms refer to: 'nearest' = Eq. 3-9 as "
+                        "printed, 'best' (default) = the one with the best shaping term, "
+                        "continuous in the state (see InstallationConfig.shaping_target)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -218,6 +224,12 @@ def main(argv=None) -> int:
         # The run continues with its own settings; only --steps may extend it.
         steps = args.steps if args.steps is not None else saved["sac"]["num_timesteps"]
         defaults = vars(_parser().parse_args([]))
+        # A run from before --shaping-target existed trained on Eq. 3-9's nearest connector.
+        saved["args"].setdefault("shaping_target", "nearest")
+        # ... and had --shuffle-connectors on / off before --connector-order.
+        if "connector_order" not in saved["args"]:
+            on = saved["args"].pop("shuffle_connectors", "on") == "on"
+            saved["args"]["connector_order"] = "shuffle" if on else "fixed"
         args = argparse.Namespace(**{**defaults, **saved["args"], "steps": steps,
                                      "resume": str(run_dir), "devices": devices})
         sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})

@@ -71,7 +71,9 @@ def run(mode: str, args, t_script: float) -> dict:
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size)
     num_envs = config.num_envs
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
+    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
+                                             shaping_target=args.shaping_target,
+                                             connector_order=args.connector_order))
     task1 = cgrls.load("task1")
     if mode == "curriculum":
         hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,

@@ -90,7 +90,9 @@ def run_size(size: str, seeds, args, deadline) -> dict:
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
     gpu = jax.default_backend() == "gpu"
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3"))
+    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
+                                             shaping_target=args.shaping_target,
+                                             connector_order=args.connector_order))
     hook = sac_run.fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL))
     out = Path(args.out)
     results = {}

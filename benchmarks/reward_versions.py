@@ -38,7 +38,9 @@ def run(reward: str, args) -> dict:
     from mjxassembly.sac import train
 
     gpu = jax.default_backend() == "gpu"
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward))
+    env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward,
+                                             shaping_target=args.shaping_target,
+                                             connector_order=args.connector_order))
     vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
@@ -52,7 +54,8 @@ def run(reward: str, args) -> dict:
     t0 = time.perf_counter()
     _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
     return {
-        "reward": reward, "device": sac_run.device_name(),
+        "reward": reward, "device": sac_run.device_name(), "shaping_target": args.shaping_target,
+        "connector_order": args.connector_order,
         "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": args.seed,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),

@@ -36,13 +36,22 @@ class BudgetReached(Exception):
 
 
 def add_training_arguments(parser) -> None:
-    """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size`` and ``--engine`` (defaults:
-    :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device) to ``parser``."""
+    """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size``, ``--engine``,
+    ``--shaping-target`` and ``--connector-order`` (defaults:
+    :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device, the env's) to
+    ``parser``."""
     parser.add_argument("--num-envs", type=int, help="parallel envs (default 64 GPU / 8 CPU)")
     parser.add_argument("--grad-updates", type=int,
                         help="gradient steps per epoch (default: one per env step, mjxassembly.sac.presets)")
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
+    parser.add_argument("--shaping-target", choices=("best", "nearest"), default="best",
+                        help="connector of the reward's shaping terms: 'nearest' = Eq. 3-9 "
+                             "as printed (see InstallationConfig.shaping_target)")
+    parser.add_argument("--connector-order", choices=("shuffle", "sorted", "fixed"),
+                        default="shuffle",
+                        help="order of the observed connector rows: 'shuffle' = the thesis's "
+                             "(see InstallationConfig.connector_order)")
 
 
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
@@ -138,10 +147,12 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
 
 def run_summary(rows, stopped: bool, env, num_envs: int, compile_seconds: float) -> dict:
     """The per-run fields of the result JSONs from :func:`train_recorded`'s ``rows``: device,
-    engine, env steps and episodes reached, last-100-episode success, wall and compile s."""
+    engine, shaping target and connector order, env steps and episodes reached,
+    last-100-episode success, wall and compile s."""
     last = rows[-1] if rows else {}
     return {
         "device": device_name(), "engine": env.physics.engine, "num_envs": num_envs,
+        "shaping_target": env.config.shaping_target, "connector_order": env.config.connector_order,
         "env_steps": last.get("step", 0), "episodes": last.get("training/episodes"),
         "success_rate_last_100": last.get("training/success_rate"),
         "train_wall_seconds": last.get("wall_seconds"), "compile_seconds": compile_seconds,

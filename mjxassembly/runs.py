@@ -39,9 +39,13 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None):
     return InstallationEnv(InstallationConfig(
         engine=engine if engine is not None else args.get("engine"),
         reward=args.get("reward", "r3"),
-        shuffle_connectors=args.get("shuffle_connectors", "on") == "on",
+        # Runs from before --connector-order had --shuffle-connectors on / off.
+        connector_order=args.get("connector_order")
+        or ("shuffle" if args.get("shuffle_connectors", "on") == "on" else "fixed"),
         observation=args.get("observation", "task"),
         frame=args.get("frame", "world"),
+        # Runs from before the flag existed used Eq. 3-9's nearest connector.
+        shaping_target=args.get("shaping_target", "nearest"),
     ))
 
 

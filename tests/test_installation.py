@@ -182,6 +182,27 @@ def test_observation_decodes_to_the_physics_state(env, fns):
     assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
 
 
+def test_sorted_connector_rows_are_nearest_first_and_order_free(env, fns):
+    # connector_order "sorted": the 29 connector rows nearest first, whatever the key; the rows
+    # are those of the shuffled observation (the same set).
+    reset, _ = fns
+    state = reset(_keys(2), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    other = InstallationEnv(InstallationConfig(engine="c", connector_order="sorted"))
+    observe = jax.jit(jax.vmap(other.observe))
+    obs = [np.asarray(observe(state.data, state.task.episode, _keys(k))) for k in (3, 4)]
+    np.testing.assert_array_equal(obs[0], obs[1])
+    pos, _ = other.decode_observation(obs[0])
+    dist = np.linalg.norm(pos[:, 10:], axis=2)
+    assert np.all(np.diff(dist, axis=1) >= -1e-6)
+    rows, shuffled = obs[0].reshape(B, 39, 6), np.asarray(state.obs).reshape(B, 39, 6)
+    np.testing.assert_allclose(rows[:, :10], shuffled[:, :10], atol=1e-6)
+    for b in range(B):
+        np.testing.assert_allclose(np.sort(rows[b, 10:], axis=0), np.sort(shuffled[b, 10:], axis=0),
+                                   atol=1e-6)
+    with pytest.raises(ValueError, match="connector_order must be one of"):
+        InstallationConfig(connector_order="random")
+
+
 def _observed_alike(env, other, reset, seed, key_seed):
     """A default-curriculum reset state observed by ``env`` and ``other`` (same shuffle keys),
     after checking that both observations decode to the same poses. Returns ``(state,
@@ -253,6 +274,8 @@ def test_bad_inputs_raise(env):
         InstallationConfig(relative_scale=0.0)
     with pytest.raises(ValueError, match="reward must be one of"):
         InstallationConfig(reward="r4")
+    with pytest.raises(ValueError, match="shaping_target must be one of"):
+        InstallationConfig(shaping_target="closest")
     with pytest.raises(ValueError, match="substeps"):
         InstallationConfig(substeps=0)
 
@@ -283,16 +306,16 @@ def test_success_by_touching_slowly(env, fns):
     from mjxassembly import spatial
 
     pos, rot = env.decode_observation(np.asarray(nxt.info["next_obs"]))
+    # The shaping terms are those of the connector m with the best r_t (shaping_target "best").
     for b in range(B):
         rel = pos[b]
         dist = np.linalg.norm(rel[10:], axis=1)
-        m = int(np.argmin(dist))
-        r_rel = rot[b, 10 + m]
-        angle = np.arccos(np.clip(-r_rel[2, 2], -1, 1))
+        angle = np.arccos(np.clip(-rot[b, 10:, 2, 2], -1, 1))
+        rt = 2 - (1 - np.exp(-dist / 0.1)) - (1 - np.exp(-angle / 1.0))
+        m = int(np.argmax(rt))
         d_cs = np.linalg.norm(rel[10 + m] - rel[9])
-        rt = 2 - (1 - np.exp(-dist[m] / 0.1)) - (1 - np.exp(-angle / 1.0))
-        assert dist[m] < 0.015
-        assert float(nxt.reward[b]) == pytest.approx(200 * (1 - d_cs / 0.5) + rt + 1.0, abs=2e-3)
+        assert dist.min() < 0.015
+        assert float(nxt.reward[b]) == pytest.approx(200 * (1 - d_cs / 0.5) + rt[m] + 1.0, abs=2e-3)
 
 
 def _press_on_hinge_track(env, state, depth):
@@ -399,24 +422,62 @@ def test_divergence_is_reset_and_flagged(env, fns):
 # rewards on the env
 
 
+def _rt_per_connector(env, state, b, hw):
+    """Numpy r_t (Eq. 3-11) of every connector of hardware ``hw`` in env ``b`` of ``state``
+    (thesis scales 0.1 m, 1 rad) and the distances."""
+    geo = env._geo
+    xpos, xmat = np.asarray(state.data.site_xpos), np.asarray(state.data.site_xmat)
+    conn = geo.connector_sites[hw]
+    dist = np.linalg.norm(xpos[b, conn] - xpos[b, geo.tool_site], axis=1)
+    angle = np.arccos(np.clip(xmat[b, conn][:, :, 2] @ -xmat[b, geo.tool_site][:, 2], -1, 1))
+    return 2 - (1 - np.exp(-dist / 0.1)) - (1 - np.exp(-angle / 1.0)), dist
+
+
 def test_r3_running_reward_matches_the_formula(env, fns):
     # Zero action on the default hinge track: no success or failure, so
-    # R3 = r_t - normalize(max |dq|) with dq = 0 -> r_t = 2 - (1 - e^(-d/0.1)) - (1 - e^(-a/1))
-    # from the nearest connector distance d and axis angle a (computed here in numpy).
+    # R3 = r_t - normalize(max |dq|) with dq = 0, r_t = 2 - (1 - e^(-d/0.1)) - (1 - e^(-a/1))
+    # (computed here in numpy) of the connector with the best r_t (shaping_target "best", the
+    # default); with "nearest" (Eq. 3-9 as printed) that of the nearest connector.
     reset, step = fns
     state = reset(_keys(), _curricula(hinge_track={}))
     (nxt,) = _run(step, state, np.zeros(6), 1)
     assert np.all(np.asarray(nxt.done) == 0)
-    geo = env._geo
-    xpos, xmat = np.asarray(nxt.data.site_xpos), np.asarray(nxt.data.site_xmat)
+    nearest = InstallationEnv(InstallationConfig(engine="c", shaping_target="nearest"))
+    reward_nearest = jax.vmap(lambda d, ep: nearest._reward(
+        nearest._reward_terms(d, ep), jnp.bool_(False), jnp.bool_(False), jnp.int32(1),
+        jnp.zeros(6), jnp.zeros(6)))(nxt.data, nxt.task.episode)
     for b in range(B):
-        conn = geo.connector_sites[1]
-        p = xpos[b, geo.tool_site]
-        dist = np.linalg.norm(xpos[b, conn] - p, axis=1)
-        m = int(np.argmin(dist))
-        angle = np.arccos(np.clip(-xmat[b, geo.tool_site][:, 2] @ xmat[b, conn[m]][:, 2], -1, 1))
-        rt = 2 - (1 - np.exp(-dist[m] / 0.1)) - (1 - np.exp(-angle / 1.0))
-        assert float(nxt.reward[b]) == pytest.approx(rt, abs=1e-4)
+        rt, dist = _rt_per_connector(env, nxt, b, 1)
+        assert float(nxt.reward[b]) == pytest.approx(rt.max(), abs=1e-4)
+        assert float(reward_nearest[b]) == pytest.approx(rt[np.argmin(dist)], abs=1e-4)
+
+
+def test_best_shaping_target_keeps_r3_rising_towards_the_connector(env, fns):
+    # Sec. 4.1's fixed setting: the tool 0.06 / 0.03 m from the ramp, four connectors on two
+    # faces of an edge equally near. Eq. 3-9's nearest connector switches to one 90 deg from
+    # the cup axis within the first step towards the aligned one, and its r_t drops by ~0.8;
+    # the best-connector r_t (the env's reward) keeps rising as the tool closes in.
+    reset, step = fns
+    state = reset(_keys(1), _curricula(ramp={"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}))
+    geo = env._geo
+    rt0, _ = _rt_per_connector(env, state, 0, 0)
+    target = geo.connector_sites[0][int(np.argmax(rt0))]
+    rewards, nearest_rt = [], []
+    for _ in range(8):
+        xpos = np.asarray(state.data.site_xpos)
+        v = xpos[:, target] - xpos[:, geo.tool_site]
+        lin = 0.3 * v / np.linalg.norm(v, axis=1, keepdims=True)
+        action = np.concatenate([lin, np.zeros((B, 3))], 1)
+        state = step(state, jnp.asarray(action, jnp.float32))
+        assert np.all(np.asarray(state.done) == 0)
+        rewards.append(np.asarray(state.reward))
+        rt = [_rt_per_connector(env, state, b, 0) for b in range(B)]
+        nearest_rt.append([r[np.argmin(d)] for r, d in rt])
+    rewards, nearest_rt = np.array(rewards), np.array(nearest_rt)
+    assert np.all(np.diff(rewards[1:], axis=0) > 0), rewards  # rising after the first step
+    # R3 = r_t - the motion term (about 0.03 a step at this speed): within it of the start.
+    assert np.all(rewards[-1] > rt0.max() - 0.05), rewards
+    assert np.all(nearest_rt[-1] < rt0.max() - 0.5), nearest_rt  # the printed Eq. 3-9's drop
 
 
 # ---------------------------------------------------------------------------------------------

@@ -192,6 +192,19 @@ def test_r3_hand_computed():
         task.reward_r3(0.0, 0.0, 0.25, 1.0, 0.0, 60, 100, 1.5, 2.0, CFG), 101.0, rtol=1e-6)
 
 
+def test_shaping_cost_is_the_subtracted_part_of_the_shaping_term():
+    d, a = np.array([0.05, 0.08]), np.array([math.pi / 2, 0.0])
+    # R2/R3: exp terms, 2 - cost = r_t; the farther connector facing the cup is the better one
+    cost = np.asarray(task.shaping_cost(d, a, "r3", CFG))
+    want = [2 - math.exp(-0.5) - math.exp(-math.pi / 2), 1 - math.exp(-0.8)]
+    np.testing.assert_allclose(cost, want, rtol=1e-6)
+    rt = [task.step_reward_rt(x, y, CFG) for x, y in zip(d, a)]
+    np.testing.assert_allclose(2 - cost, rt, rtol=1e-6)
+    assert int(np.argmin(cost)) == 1
+    # R1: linear terms over the ranges (0.5 m, pi)
+    np.testing.assert_allclose(task.shaping_cost(d, a, "r1", CFG), [0.1 + 0.5, 0.16], rtol=1e-6)
+
+
 def test_reward_config_rejects_nonpositive():
     with pytest.raises(ValueError, match="distance_range"):
         RewardConfig(distance_range=0.0)

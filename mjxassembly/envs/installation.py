@@ -104,6 +104,8 @@ UR2_OBS_SITES = ("ur2_tip",) + tuple(f"ur2_j{i}" for i in range(1, 7)) + ("ur2_p
 """Table 3-3 rows 2-9: the UR5e-2 end point, its six joint centres and the connection plate."""
 
 REWARDS = ("r1", "r2", "r3")
+SHAPING_TARGETS = ("best", "nearest")
+CONNECTOR_ORDERS = ("shuffle", "sorted", "fixed")
 
 
 OBSERVATIONS = ("task", "thesis")
@@ -129,6 +131,19 @@ class InstallationConfig:
     that trained best in the thesis, Sec. 4.1)."""
     reward_config: RewardConfig = RewardConfig()
     """Ranges of the thesis' ``normalize`` / ``exp_normalize`` (see :class:`RewardConfig`)."""
+    shaping_target: str = "best"
+    """Which connector ``m`` the reward's shaping terms (distance, axis angle, ``D_cs``) refer
+    to. ``"nearest"``: Eq. (3-9) as printed, the connector nearest the tool. ``"best"``
+    (default): the one whose shaping cost (distance term + angle term of the chosen reward,
+    :func:`~mjxassembly.envs.installation_task.shaping_cost`) is lowest, so the shaping term is
+    the best over all connectors and continuous in the state. Measured in the fixed setting
+    of Sec. 4.1 with ``"nearest"``: four connectors on two faces of a ramp edge start 76 mm from
+    the tool, and the first 0.5 mm of any motion makes one on the top face (90 deg from the cup
+    axis) the nearest, so r_t drops from 1.47 to 0.67 per step and stays there until the
+    capture radius: moving towards the goal costs 0.8 a step, holding still pays most, and
+    SAC learned it whenever exploration found no success by chance (seeds 1-4 of Sec. 4.1,
+    benchmarks/RESULTS.md). Success is unaffected: any connector within
+    ``success_distance``."""
     engine: str | None = None
     """Physics engine ``"mjx"`` or ``"c"``; None: MJX on a GPU, C otherwise."""
     window_mm: tuple[float, float] = (850.0, 600.0)
@@ -163,8 +178,15 @@ class InstallationConfig:
     ur2_standoff: float = 0.003
     """Distance of the screwdriver tip from the screw point along the screw axis (m), so the
     bit rests on the hole instead of inside the hardware."""
-    shuffle_connectors: bool = True
-    """Shuffle the 29 connector rows of every observation (Sec. 3.4.5)."""
+    connector_order: str = "shuffle"
+    """Order of the 29 connector rows of every observation. ``"shuffle"`` (the thesis, Sec.
+    3.4.5): a fresh random permutation every step, drawn with the env's key; ``"sorted"``:
+    nearest to the tool first (ties kept in the scene's order), so the rows are a function
+    of the state, the same for every permutation of the set; ``"fixed"``: the scene's order.
+    Measured on the shuffled rows (RESULTS.md, "Seed dependence"): the actors of the seeds that
+    never learned moved their deterministic action by a standard deviation of 0.5-0.7 (of
+    the [-1, 1] range) when only the order of one state's connector rows was redrawn, seed 0's
+    learned policy by 0.06-0.14."""
     observation: str = "task"
     """Encoding of the 39 x 6 observation rows (see :meth:`InstallationEnv.observe`).
     ``"thesis"``: Eq. (3-5) as printed, relative positions divided by the full reach range and
@@ -255,6 +277,12 @@ class InstallationConfig:
             raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if self.frame not in FRAMES:
             raise ValueError(f"frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.connector_order not in CONNECTOR_ORDERS:
+            raise ValueError(
+                f"connector_order must be one of {CONNECTOR_ORDERS}, got {self.connector_order!r}")
+        if self.shaping_target not in SHAPING_TARGETS:
+            raise ValueError(
+                f"shaping_target must be one of {SHAPING_TARGETS}, got {self.shaping_target!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -1003,7 +1031,8 @@ class InstallationEnv(Env):
 
         Rows: 0 UR5e-1 tool (absolute); 1 UR5e-2 tip; 2-7 UR5e-2 joint centres j1..j6; 8 UR5e-2
         connection plate; 9 the target screw point; 10-38 the 29 connectors of the active
-        hardware (shuffled with ``key`` if ``shuffle_connectors``). Rows 1-38 are relative to
+        hardware (in ``config.connector_order``: shuffled with ``key``, nearest first, or
+        fixed). Rows 1-38 are relative to
         the tool: position ``p - p_tool`` (world axes) and orientation ``R_tool^T R``.
         Positions are normalised by Eq. (3-5) over the combined reach box of both arms (each
         shoulder +- its reach, z from the table plane up): absolute ones with the box midpoint
@@ -1020,14 +1049,17 @@ class InstallationEnv(Env):
         geo = self._geo
         hw = episode.hardware
         connectors = jnp.asarray(geo.connector_sites)[hw]
-        if self.config.shuffle_connectors:
+        p_tool = data.site_xpos[geo.tool_site]
+        if self.config.connector_order == "shuffle":
             connectors = jax.random.permutation(key, connectors)
+        elif self.config.connector_order == "sorted":
+            dist = jnp.linalg.norm(data.site_xpos[connectors] - p_tool, axis=1)
+            connectors = connectors[jnp.argsort(dist, stable=True)]
         ids = jnp.concatenate([
             jnp.asarray(geo.ur2_obs_sites),
             jnp.asarray(geo.screw_sites)[hw, episode.target_screw][None],
             connectors,
         ])
-        p_tool = data.site_xpos[geo.tool_site]
         r_tool = data.site_xmat[geo.tool_site]
         mid = jnp.asarray(geo.reach_mid, jnp.float32)
         rng = jnp.asarray(geo.reach_range, jnp.float32)
@@ -1301,19 +1333,25 @@ class InstallationEnv(Env):
     # --- reward ----------------------------------------------------------------------------
 
     def _reward_terms(self, data, ep):
-        """Distances of Eq. (3-9): nearest connector, its axis angle, its distance to the screw."""
-        geo = self._geo
+        """Terms of Eq. (3-9): the distance to the nearest connector (success), and the
+        distance, axis angle and distance to the target screw of the connector ``m`` the shaping
+        refers to (``config.shaping_target``)."""
+        geo, cfg = self._geo, self.config
         conn = jnp.asarray(geo.connector_sites)[ep.hardware]
         p_tool = data.site_xpos[geo.tool_site]
         z_tool = data.site_xmat[geo.tool_site][:, 2]
         dist = jnp.linalg.norm(data.site_xpos[conn] - p_tool, axis=1)
-        m = jnp.argmin(dist)
-        z_conn = data.site_xmat[conn[m]][:, 2]
-        angle = jnp.arccos(jnp.clip(-jnp.dot(z_tool, z_conn), -1.0, 1.0))
+        z_conn = data.site_xmat[conn][:, :, 2]
+        angle = jnp.arccos(jnp.clip(-z_conn @ z_tool, -1.0, 1.0))
+        if cfg.shaping_target == "nearest":
+            m = jnp.argmin(dist)
+        else:
+            m = jnp.argmin(task.shaping_cost(dist, angle, cfg.reward, cfg.reward_config))
         screw = data.site_xpos[jnp.asarray(geo.screw_sites)[ep.hardware, ep.target_screw]]
         return {
-            "min_distance": dist[m],
-            "axis_angle": angle,
+            "min_distance": jnp.min(dist),
+            "distance": dist[m],
+            "axis_angle": angle[m],
             "screw_distance": jnp.linalg.norm(data.site_xpos[conn[m]] - screw),
         }
 
@@ -1321,7 +1359,7 @@ class InstallationEnv(Env):
         cfg = self.config
         rc = cfg.reward_config
         s, f = success.astype(jnp.float32), failure.astype(jnp.float32)
-        args = (terms["min_distance"], terms["axis_angle"], terms["screw_distance"], s, f)
+        args = (terms["distance"], terms["axis_angle"], terms["screw_distance"], s, f)
         if cfg.reward == "r1":
             return task.reward_r1(*args, rc)
         remaining = (cfg.max_steps - step_n).astype(jnp.float32)

@@ -485,6 +485,19 @@ def exp_normalize(x: jax.Array, scale: float) -> jax.Array:
     return 1.0 - jnp.exp(-jnp.maximum(x, 0.0) / scale)
 
 
+def shaping_cost(distance, axis_angle, reward: str, cfg: RewardConfig):
+    """Shaping cost of each connector for ``reward`` (``"r1"``, ``"r2"``, ``"r3"``): the
+    distance and angle terms the reward subtracts from 2, ``normalize(D) + normalize(angle)``
+    for R1 (Eq. 3-10) and ``exp_normalize(D) + exp_normalize(angle)`` for R2/R3 (r_t, Eq.
+    3-11). ``distance`` [m] and ``axis_angle`` [rad] of the same shape; returns that shape. Its
+    argmin over the connectors is the ``m`` of ``InstallationConfig.shaping_target="best"``,
+    with which the shaping term is the best over all connectors and continuous in the state."""
+    if reward == "r1":
+        return normalize(distance, cfg.distance_range) + normalize(axis_angle, cfg.angle_range)
+    return (exp_normalize(distance, cfg.exp_distance_scale)
+            + exp_normalize(axis_angle, cfg.exp_angle_scale))
+
+
 def reward_r1(min_distance, axis_angle, screw_distance, success, failure, cfg: RewardConfig):
     """R1, Eq. (3-10) with m from Eq. (3-9). All arguments scalars; returns [].
 
