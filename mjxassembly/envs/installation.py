@@ -139,11 +139,11 @@ class InstallationConfig:
     the best over all connectors and continuous in the state. Measured in the fixed setting
     of Sec. 4.1 with ``"nearest"``: four connectors on two faces of a ramp edge start 76 mm from
     the tool, and the first 0.5 mm of any motion makes one on the top face (90 deg from the cup
-    axis) the nearest, so r_t drops from 1.47 to 0.67 per step and stays there until the
-    capture radius: moving towards the goal costs 0.8 a step, holding still pays most, and
-    SAC learned it whenever exploration found no success by chance (seeds 1-4 of Sec. 4.1,
-    benchmarks/RESULTS.md). Success is unaffected: any connector within
-    ``success_distance``."""
+    axis) the nearest, so r_t drops from 1.47 to 0.67 per step and stays there along a straight
+    approach down to the capture radius: moving towards the goal costs 0.8 a step and holding still pays most.
+    Success is unaffected: any connector within ``success_distance``. What it does to
+    learning is in benchmarks/RESULTS.md ("Seed dependence"): it did not make the fixed
+    setting's failing seeds learn."""
     engine: str | None = None
     """Physics engine ``"mjx"`` or ``"c"``; None: MJX on a GPU, C otherwise."""
     window_mm: tuple[float, float] = (850.0, 600.0)
