@@ -216,6 +216,8 @@ def main(argv=None) -> int:
     resume = args.resume is not None
     devices = args.devices  # a resumed run may use another device count
     if resume:
+        from mjxassembly.runs import upgrade_args
+
         run_dir = Path(args.resume)
         config_path = run_dir / "config.json"
         if not config_path.is_file():
@@ -224,13 +226,8 @@ def main(argv=None) -> int:
         # The run continues with its own settings; only --steps may extend it.
         steps = args.steps if args.steps is not None else saved["sac"]["num_timesteps"]
         defaults = vars(_parser().parse_args([]))
-        # A run from before --shaping-target existed trained on Eq. 3-9's nearest connector.
-        saved["args"].setdefault("shaping_target", "nearest")
-        # ... and had --shuffle-connectors on / off before --connector-order.
-        if "connector_order" not in saved["args"]:
-            on = saved["args"].pop("shuffle_connectors", "on") == "on"
-            saved["args"]["connector_order"] = "shuffle" if on else "fixed"
-        args = argparse.Namespace(**{**defaults, **saved["args"], "steps": steps,
+        # Flags an older run did not have take the values it trained with, not today's defaults.
+        args = argparse.Namespace(**{**defaults, **upgrade_args(saved["args"]), "steps": steps,
                                      "resume": str(run_dir), "devices": devices})
         sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})
     else:

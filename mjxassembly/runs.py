@@ -30,22 +30,32 @@ import numpy as np
 Policy = Callable[..., jax.Array]
 
 
+def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of a run's saved ``train.py`` flags in today's terms: runs from before
+    ``--shaping-target`` trained on Eq. 3-9's nearest connector, and runs from before
+    ``--connector-order`` had ``--shuffle-connectors on|off`` (``shuffle`` / ``fixed``)."""
+    out = dict(args)
+    out.setdefault("shaping_target", "nearest")
+    if "connector_order" not in out:
+        shuffled = out.pop("shuffle_connectors", "on") == "on"
+        out["connector_order"] = "shuffle" if shuffled else "fixed"
+    return out
+
+
 def installation_env(args: Mapping[str, Any], engine: str | None = None):
     """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``
-    under ``"args"``); ``engine`` overrides the run's (None: the run's, which None itself means
-    by device)."""
+    under ``"args"``, older ones read by `upgrade_args`); ``engine`` overrides the run's (None:
+    the run's, which None itself means by device)."""
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
+    args = upgrade_args(args)
     return InstallationEnv(InstallationConfig(
         engine=engine if engine is not None else args.get("engine"),
         reward=args.get("reward", "r3"),
-        # Runs from before --connector-order had --shuffle-connectors on / off.
-        connector_order=args.get("connector_order")
-        or ("shuffle" if args.get("shuffle_connectors", "on") == "on" else "fixed"),
+        connector_order=args["connector_order"],
         observation=args.get("observation", "task"),
         frame=args.get("frame", "world"),
-        # Runs from before the flag existed used Eq. 3-9's nearest connector.
-        shaping_target=args.get("shaping_target", "nearest"),
+        shaping_target=args["shaping_target"],
     ))
 
 

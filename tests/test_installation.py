@@ -27,6 +27,14 @@ def env():
 
 
 @pytest.fixture(scope="module")
+def variant(env):
+    """An env with both non-default row order and shaping target, for tests that call its
+    ``observe`` or ``_reward`` on ``env``'s states (built once, nothing compiled here)."""
+    return InstallationEnv(InstallationConfig(engine="c", connector_order="sorted",
+                                              shaping_target="nearest"))
+
+
+@pytest.fixture(scope="module")
 def fns(env):
     reset = jax.jit(jax.vmap(env.reset))
     step = jax.jit(jax.vmap(env.step))
@@ -182,16 +190,15 @@ def test_observation_decodes_to_the_physics_state(env, fns):
     assert np.all(np.abs(rows[ramp, nearest[ramp], 3:5]) < 0.1)
 
 
-def test_sorted_connector_rows_are_nearest_first_and_order_free(env, fns):
+def test_sorted_connector_rows_are_nearest_first_and_order_free(env, fns, variant):
     # connector_order "sorted": the 29 connector rows nearest first, whatever the key; the rows
     # are those of the shuffled observation (the same set).
     reset, _ = fns
     state = reset(_keys(2), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
-    other = InstallationEnv(InstallationConfig(engine="c", connector_order="sorted"))
-    observe = jax.jit(jax.vmap(other.observe))
+    observe = jax.jit(jax.vmap(variant.observe))
     obs = [np.asarray(observe(state.data, state.task.episode, _keys(k))) for k in (3, 4)]
     np.testing.assert_array_equal(obs[0], obs[1])
-    pos, _ = other.decode_observation(obs[0])
+    pos, _ = variant.decode_observation(obs[0])
     dist = np.linalg.norm(pos[:, 10:], axis=2)
     assert np.all(np.diff(dist, axis=1) >= -1e-6)
     rows, shuffled = obs[0].reshape(B, 39, 6), np.asarray(state.obs).reshape(B, 39, 6)
@@ -433,7 +440,7 @@ def _rt_per_connector(env, state, b, hw):
     return 2 - (1 - np.exp(-dist / 0.1)) - (1 - np.exp(-angle / 1.0)), dist
 
 
-def test_r3_running_reward_matches_the_formula(env, fns):
+def test_r3_running_reward_matches_the_formula(env, fns, variant):
     # Zero action on the default hinge track: no success or failure, so
     # R3 = r_t - normalize(max |dq|) with dq = 0, r_t = 2 - (1 - e^(-d/0.1)) - (1 - e^(-a/1))
     # (computed here in numpy) of the connector with the best r_t (shaping_target "best", the
@@ -442,9 +449,8 @@ def test_r3_running_reward_matches_the_formula(env, fns):
     state = reset(_keys(), _curricula(hinge_track={}))
     (nxt,) = _run(step, state, np.zeros(6), 1)
     assert np.all(np.asarray(nxt.done) == 0)
-    nearest = InstallationEnv(InstallationConfig(engine="c", shaping_target="nearest"))
-    reward_nearest = jax.vmap(lambda d, ep: nearest._reward(
-        nearest._reward_terms(d, ep), jnp.bool_(False), jnp.bool_(False), jnp.int32(1),
+    reward_nearest = jax.vmap(lambda d, ep: variant._reward(
+        variant._reward_terms(d, ep), jnp.bool_(False), jnp.bool_(False), jnp.int32(1),
         jnp.zeros(6), jnp.zeros(6)))(nxt.data, nxt.task.episode)
     for b in range(B):
         rt, dist = _rt_per_connector(env, nxt, b, 1)

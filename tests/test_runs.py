@@ -27,6 +27,15 @@ def pendulum_run(tmp_path_factory):
     return run_dir
 
 
+def test_upgrade_args_reads_flags_of_older_runs_as_they_trained():
+    old = {"reward": "r3", "shuffle_connectors": "off"}
+    assert runs.upgrade_args(old) == {"reward": "r3", "shaping_target": "nearest",
+                                      "connector_order": "fixed"}
+    assert runs.upgrade_args({})["connector_order"] == "shuffle"
+    new = {"shaping_target": "best", "connector_order": "sorted"}
+    assert runs.upgrade_args(new) == new and old == {"reward": "r3", "shuffle_connectors": "off"}
+
+
 def test_load_run_restores_the_checkpointed_actor(pendulum_run):
     run = runs.load_run(pendulum_run)
     assert run.step == 400 and run.curriculum is None and run.sac.hidden_sizes == (16, 16)

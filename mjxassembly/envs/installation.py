@@ -140,9 +140,9 @@ class InstallationConfig:
     of Sec. 4.1 with ``"nearest"``: four connectors on two faces of a ramp edge start 76 mm from
     the tool, and the first 0.5 mm of any motion makes one on the top face (90 deg from the cup
     axis) the nearest, so r_t drops from 1.47 to 0.67 per step and stays there along a straight
-    approach down to the capture radius: moving towards the goal costs 0.8 a step and holding still pays most.
-    Success is unaffected: any connector within ``success_distance``. What it does to
-    learning is in benchmarks/RESULTS.md ("Seed dependence"): it did not make the fixed
+    approach down to the capture radius: moving towards the goal costs 0.8 a step and holding
+    still pays most. Success is unaffected: any connector within ``success_distance``. What it
+    does to learning is in benchmarks/RESULTS.md ("Seed dependence"): it did not make the fixed
     setting's failing seeds learn."""
     engine: str | None = None
     """Physics engine ``"mjx"`` or ``"c"``; None: MJX on a GPU, C otherwise."""
@@ -184,7 +184,7 @@ class InstallationConfig:
     nearest to the tool first (ties kept in the scene's order), so the rows are a function
     of the state, the same for every permutation of the set; ``"fixed"``: the scene's order.
     Measured on the shuffled rows (RESULTS.md, "Seed dependence"): the actors of the seeds that
-    never learned moved their deterministic action by a standard deviation of 0.5-0.7 (of
+    never learned moved their deterministic action by a standard deviation of 0.43-0.68 (of
     the [-1, 1] range) when only the order of one state's connector rows was redrawn, seed 0's
     learned policy by 0.06-0.14."""
     observation: str = "task"
