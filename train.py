@@ -76,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="connector the reward's shaping terms refer to: 'nearest' = Eq. 3-9 as "
                         "printed, 'best' (default) = the one with the best shaping term, "
                         "continuous in the state (see InstallationConfig.shaping_target)")
+    p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
+                   help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
+                        "observation; 'set' = the 29 connector rows through an order-invariant "
+                        "encoder first (installation only; see SACConfig.set_slice)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -107,6 +111,10 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
     ) if getattr(args, flag) is not None}
     if args.bootstrap_truncation is not None:
         given["bootstrap_truncation"] = args.bootstrap_truncation == "on"
+    if args.network != "mlp" and env_name != "installation":
+        raise SystemExit(f"--network {args.network} needs the installation env (its connector "
+                         f"rows), not --env {env_name}")
+    given.update(presets.network_fields(args.network))
     return presets.sac_config(
         presets.PRESETS[env_name], device, args.steps, num_envs=args.num_envs,
         target_entropy=args.target_entropy,

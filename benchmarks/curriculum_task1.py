@@ -69,7 +69,7 @@ def run(mode: str, args, t_script: float) -> dict:
     gpu = jax.default_backend() == "gpu"
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
-        buffer_size=args.buffer_size)
+        buffer_size=args.buffer_size, network=args.network)
     num_envs = config.num_envs
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
                                              shaping_target=args.shaping_target,
@@ -87,7 +87,7 @@ def run(mode: str, args, t_script: float) -> dict:
     rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv", deadline)
     last = rows[-1] if rows else {}
     result = {
-        "mode": mode, **sac_run.run_summary(rows, stopped, env, num_envs, compile_s),
+        "mode": mode, **sac_run.run_summary(rows, stopped, env, config, compile_s),
         "seed": args.seed, "hidden_sizes": list(config.hidden_sizes),
         "grad_updates_per_step": config.grad_updates_per_step,
         "env_steps_planned": config.num_timesteps,

@@ -103,14 +103,15 @@ def run_size(size: str, seeds, args, deadline) -> dict:
             continue
         config = sac_run.installation_sac_config(
             args.steps, args.num_envs, gpu, hidden=parse_size(size), seed=seed,
-            grad_updates=args.grad_updates, buffer_size=args.buffer_size)
+            grad_updates=args.grad_updates, buffer_size=args.buffer_size, network=args.network)
         key = jax.random.PRNGKey(seed)
         if compile_s is None:
             compile_s = sac_run.precompile(env, config, hook, key)
         stop = (lambda rows: reach(rows)["episodes_to_30"] is not None) if args.stop_at_30 else None
         rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv",
                                                deadline, stop)
-        results[str(seed)] = {**reach(rows), **sac_run.run_summary(rows, stopped, env, config.num_envs, compile_s)}
+        results[str(seed)] = {**reach(rows),
+                              **sac_run.run_summary(rows, stopped, env, config, compile_s)}
         r = results[str(seed)]
         to30 = ("not reached" if r["episodes_to_30"] is None
                 else f"{r['episodes_to_30']:.0f} episodes / {r['minutes_to_30']:.2f} min")

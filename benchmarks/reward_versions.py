@@ -45,7 +45,7 @@ def run(reward: str, args) -> dict:
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
-        buffer_size=args.buffer_size, reports=50)
+        buffer_size=args.buffer_size, reports=50, network=args.network)
     out = Path(args.out)
     csv = out / f"{reward}.csv"
     if csv.exists():
@@ -55,7 +55,7 @@ def run(reward: str, args) -> dict:
     _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
     return {
         "reward": reward, "device": sac_run.device_name(), "shaping_target": args.shaping_target,
-        "connector_order": args.connector_order,
+        "connector_order": args.connector_order, "network": args.network,
         "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": args.seed,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),

@@ -31,6 +31,11 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     assert (g.num_envs, g.grad_updates_per_step) == (64, 64)
     with pytest.raises(ValueError, match="steps >= 2"):
         sac_run.installation_sac_config(1, 4, gpu=False)
+    # --network set: the connector rows 60-233 through the order-invariant encoder
+    assert q.set_slice == ()
+    assert sac_run.installation_sac_config(400, 4, gpu=False, network="set").set_slice == (60, 29, 6)
+    with pytest.raises(ValueError, match="network must be one of"):
+        sac_run.installation_sac_config(400, 4, gpu=False, network="gnn")
 
 
 def test_first_reaching_needs_a_full_window_and_skips_nan():

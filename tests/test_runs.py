@@ -54,6 +54,16 @@ def test_load_run_restores_the_checkpointed_actor(pendulum_run):
     assert "return" in evaluate_script.format_result(result)
 
 
+def test_set_network_needs_the_installation_env_and_fills_the_connector_rows():
+    with pytest.raises(SystemExit, match="--network set needs the installation env"):
+        train_script.main(["--env", "pendulum", "--network", "set", "--steps", "400"])
+    args = train_script._parser().parse_args(["--network", "set", "--steps", "400"])
+    sac = train_script._sac_config(args, "installation", "cpu")
+    assert sac.set_slice == (60, 29, 6) and sac.hidden_sizes == (400, 300)
+    assert train_script._sac_config(train_script._parser().parse_args([]), "installation",
+                                    "cpu").set_slice == ()
+
+
 def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
     with pytest.raises(CheckpointError, match="no config.json"):
         runs.load_run(tmp_path)

@@ -17,11 +17,11 @@ from sac_fixtures import (
 )
 
 from mjxassembly.envs.pendulum import PendulumConfig, PendulumEnv
-from mjxassembly.envs.reach import ReachEnv
+from mjxassembly.envs.reach import ReachConfig, ReachEnv
 from mjxassembly.sac import SACConfig, get_trainer, make_inference_fn, make_networks, train
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
-from mjxassembly.sac.networks import squashed_gaussian_log_prob
+from mjxassembly.sac.networks import check_set_slice, squashed_gaussian_log_prob
 from mjxassembly.sac.train import EpisodeWindow, NonFiniteError
 
 LOG_N0 = -0.5 * math.log(2 * math.pi)  # log N(0; 0, 1) = -0.9189385
@@ -158,6 +158,91 @@ def test_networks_shapes_bounds_and_twin_critics():
     q = nets.critic_apply(critic_params, obs[:, :5], jnp.zeros((7, 3)))
     assert q.shape == (7, 2)
     assert not np.allclose(q[:, 0], q[:, 1])  # independently initialised critics
+
+
+def test_set_encoder_ignores_the_order_of_the_set_rows_only():
+    """The installation layout (29 connector rows of 6 from entry 60): permuting the rows
+    leaves actor and critics unchanged; changing an entry outside the set or one row does not,
+    and the two critics stay independent."""
+    obs_size, (start, count, width) = 234, (60, 29, 6)
+    nets = make_networks(obs_size, 6, (32, 32), set_slice=(start, count, width),
+                         set_hidden_sizes=(16, 16))
+    actor_params, critic_params = nets.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (5, obs_size))
+    act = jnp.tanh(jax.random.normal(jax.random.PRNGKey(2), (5, 6)))
+    rows = np.random.default_rng(0).permutation(count)
+    perm = np.concatenate([np.arange(start),
+                           start + (rows[:, None] * width + np.arange(width)).ravel()])
+    assert not np.array_equal(perm, np.arange(obs_size))
+    mean, log_std = nets.actor_apply(actor_params, obs)
+    q = nets.critic_apply(critic_params, obs, act)
+    mean_p, log_std_p = nets.actor_apply(actor_params, obs[:, perm])
+    np.testing.assert_allclose(mean_p, mean, atol=1e-5)
+    np.testing.assert_allclose(log_std_p, log_std, atol=1e-5)
+    np.testing.assert_allclose(nets.critic_apply(critic_params, obs[:, perm], act), q, atol=1e-5)
+    assert q.shape == (5, 2) and not np.allclose(q[:, 0], q[:, 1])
+    for entry in (3, start + 7):  # outside the set, inside one row
+        moved = obs.at[:, entry].add(1.0)
+        assert not np.allclose(nets.actor_apply(actor_params, moved)[0], mean, atol=1e-4)
+        assert not np.allclose(nets.critic_apply(critic_params, moved, act), q, atol=1e-4)
+    policy = make_inference_fn(SACConfig(hidden_sizes=(32, 32), set_slice=(start, count, width),
+                                         set_hidden_sizes=(16, 16)), obs_size, 6)
+    np.testing.assert_allclose(policy(actor_params, obs), jnp.tanh(mean), atol=1e-6)
+
+
+@pytest.mark.parametrize("set_slice, message", [
+    ((60, 29), "set_slice must be"), ((60, 0, 6), "set_slice must be"),
+    ((-1, 29, 6), "set_slice must be"), ((61, 29, 6), "covers observation entries 61..234"),
+])
+def test_bad_set_slice_is_refused(set_slice, message):
+    with pytest.raises(ValueError, match=message):
+        make_networks(234, 6, (8,), set_slice=set_slice)
+    if "covers" not in message:  # the config cannot know the observation size
+        with pytest.raises(ValueError, match="SACConfig: set_slice"):
+            SACConfig(set_slice=set_slice)
+    assert check_set_slice(()) == ()
+
+
+@pytest.fixture(scope="module")
+def multi_goal_reach():
+    env = ReachEnv(ReachConfig(num_goals=4))
+    config = SACConfig(
+        num_envs=4, num_timesteps=8000, batch_size=64, hidden_sizes=(64, 64),
+        learning_rate=1e-3, alpha_learning_rate=1e-3, grad_updates_per_step=4,
+        buffer_size=20_000, learning_starts=200, episode_length=50, epochs_per_chunk=250,
+        num_eval_envs=64, success_window=20, set_slice=env.goal_set, set_hidden_sizes=(32, 32),
+    )
+    return env, config
+
+
+def test_multi_goal_reach_any_goal_succeeds_and_rows_are_shuffled(multi_goal_reach):
+    env, _ = multi_goal_reach
+    assert env.observation_size == 10 and env.goal_set == (2, 4, 2)
+    state = env.reset(jax.random.PRNGKey(3))
+    pos, goals = state.pipeline_state[:2], state.pipeline_state[2:].reshape(4, 2)
+    rows = [np.asarray(state.obs[2:]).reshape(4, 2)]
+    for _ in range(3):
+        state = env.step(state, jnp.zeros(2))
+        rows.append(np.asarray(state.obs[2:]).reshape(4, 2))
+    for r in rows:  # the same goals relative to the (unmoved) mass, in some order
+        np.testing.assert_allclose(np.sort(r, axis=0), np.sort(goals - pos, axis=0), atol=1e-6)
+    assert any(not np.array_equal(r, rows[0]) for r in rows[1:])
+    far = int(np.argmax(np.linalg.norm(goals - pos, axis=1)))
+    # A step straight onto the farthest goal's position succeeds too (any goal counts).
+    at_far = state.replace(pipeline_state=state.pipeline_state.at[:2].set(goals[far]))
+    done = env.step(at_far, jnp.zeros(2))
+    assert float(done.metrics["success"]) == 1.0 and float(done.done) == 1.0
+    assert float(done.reward) == 0.0
+
+
+def test_set_encoder_learns_reach_with_shuffled_goal_rows(multi_goal_reach):
+    """Four goals in a new row order every step, the installation connectors' problem in
+    small: the set encoder gets >= 90 % in 8,000 steps. Measured on the 2-core CPU (seeds 0,
+    1, 2): 0.97 each; the same config with plain MLPs reached 0.58, 0.38, 0.59."""
+    env, config = multi_goal_reach
+    _, metrics = train(env, config)
+    assert metrics["eval/success_rate"] >= 0.9
+    assert metrics["training/success_rate"] >= 0.75
 
 
 # ----- replay buffer -----------------------------------------------------------------------

@@ -29,6 +29,7 @@ import numpy as np
 from mjxassembly import spatial
 
 __all__ = [
+    "CONNECTOR_SET",
     "CURRICULUM_SIZE",
     "DIST_FIELDS",
     "APPROACH_AXIS",
@@ -66,6 +67,9 @@ MAX_SCREWS = 6
 three."""
 OBS_ROWS = 10 + N_CONNECTORS
 """Rows of the observation (Table 3-3): 1 + 1 + 6 + 1 + 1 + 29 = 39."""
+CONNECTOR_SET = ((OBS_ROWS - N_CONNECTORS) * 6, N_CONNECTORS, 6)
+"""``(start, count, width)`` of the connector rows in the flat observation: entries 60-233 are
+29 rows of 6, in no meaningful order (``SACConfig.set_slice``)."""
 
 
 class FailureCause(enum.IntEnum):

@@ -22,10 +22,9 @@ def make_inference_fn(config: SACConfig, observation_size: int, action_size: int
     """``policy(actor_params, obs [..., O], key=None) -> action [..., A]`` for ``config``'s
     network sizes; deterministic (tanh of the mean) without a key."""
     from mjxassembly.sac.networks import make_inference_fn as _make
+    from mjxassembly.sac.train import networks_for
 
-    return _make(
-        make_networks(observation_size, action_size, config.hidden_sizes, config.log_std_bounds)
-    )
+    return _make(networks_for(config, observation_size, action_size))
 
 
 __all__ = [

@@ -5,6 +5,12 @@ Off-Policy Maximum Entropy Deep Reinforcement Learning with a Stochastic Actor"
 (arXiv:1801.01290), Appendix C; the critics are the two soft Q-functions of Sec. 4.2 there
 (clipped double-Q). Both are fully connected ReLU networks; the thesis uses two hidden layers of
 400 x 300 neurons for actor and critics alike (Sec. 3.5.2).
+
+An observation that holds an unordered set of equal rows (the installation task's 29
+connectors, Table 3-3) can instead pass through `SetEncoder` first: one small network shared by
+all rows, then pooling, so the policy and the critics are invariant to the rows' order by
+construction (Zaheer et al. 2017, "Deep Sets", arXiv:1703.06114) instead of having to learn the
+invariance from shuffled rows (``set_slice`` of `make_networks`).
 """
 
 from __future__ import annotations
@@ -41,6 +47,60 @@ class MLP(nn.Module):
         return nn.Dense(self.out_size)(x)
 
 
+SetSlice = tuple[int, int, int]
+"""``(start, count, width)``: ``obs[start : start + count * width]`` is ``count`` rows of
+``width`` features each, in no meaningful order. ``()`` means no set."""
+
+
+def check_set_slice(
+    set_slice: Sequence[int], observation_size: int | None = None
+) -> SetSlice | tuple[()]:
+    """``set_slice`` as a tuple, or ``()``; ``ValueError`` unless it is empty or three positive
+    ints whose rows fit in ``observation_size`` (when given)."""
+    set_slice = tuple(set_slice)
+    if not set_slice:
+        return ()
+    if (len(set_slice) != 3 or any(isinstance(v, bool) or int(v) != v for v in set_slice)
+            or set_slice[0] < 0 or set_slice[1] < 1 or set_slice[2] < 1):
+        raise ValueError(
+            "set_slice must be () or (start >= 0, count >= 1, width >= 1), got "
+            f"{set_slice}")
+    start, count, width = (int(v) for v in set_slice)
+    if observation_size is not None and start + count * width > observation_size:
+        raise ValueError(
+            f"set_slice {set_slice} covers observation entries {start}..{start + count * width - 1}"
+            f", but the observation has {observation_size}")
+    return start, count, width
+
+
+class SetEncoder(nn.Module):
+    """Order-invariant features of an observation with a set of rows.
+
+    ``__call__(obs [..., O]) -> [..., O - count * width + 2 * hidden_sizes[-1]]``: the entries
+    outside the set, unchanged, then two poolings of ``h_i = phi(row_i)`` (``phi``: ReLU layers
+    ``hidden_sizes`` shared by all rows). The element-wise max over rows (PointNet's pooling)
+    says what the set holds; an attention pool ``sum_i softmax_i(w . h_i) h_i`` can pick one row
+    out (in the installation task: the connector the tool should go to, which max pooling
+    cannot single out). Both are symmetric in the rows, so permuting them changes nothing.
+    """
+
+    set_slice: SetSlice
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        start, count, width = self.set_slice
+        end = start + count * width
+        rows = obs[..., start:end].reshape(obs.shape[:-1] + (count, width))
+        rest = jnp.concatenate([obs[..., :start], obs[..., end:]], axis=-1)
+        h = rows
+        for size in self.hidden_sizes:
+            h = nn.relu(nn.Dense(size)(h))
+        weights = jax.nn.softmax(nn.Dense(1, name="attention")(h)[..., 0], axis=-1)
+        attended = jnp.einsum("...n,...nf->...f", weights, h)
+        return jnp.concatenate([rest, jnp.max(h, axis=-2), attended], axis=-1)
+
+
 class Actor(nn.Module):
     """Gaussian policy head before the tanh squash.
 
@@ -53,10 +113,15 @@ class Actor(nn.Module):
     hidden_sizes: Sequence[int]
     log_std_min: float
     log_std_max: float
+    set_slice: SetSlice | tuple[()] = ()
+    set_hidden_sizes: Sequence[int] = (64, 64)
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        out = MLP(self.hidden_sizes, 2 * self.action_size)(obs.astype(jnp.float32))
+        x = obs.astype(jnp.float32)
+        if self.set_slice:
+            x = SetEncoder(self.set_slice, self.set_hidden_sizes)(x)
+        out = MLP(self.hidden_sizes, 2 * self.action_size)(x)
         mean, raw_log_std = jnp.split(out, 2, axis=-1)
         half_range = 0.5 * (self.log_std_max - self.log_std_min)
         log_std = self.log_std_min + half_range * (jnp.tanh(raw_log_std) + 1.0)
@@ -95,6 +160,39 @@ class TwinCritic(nn.Module):
                 hs = [nn.relu(h) for h in hs]
             in_size = width
         return jnp.concatenate(hs, axis=-1)
+
+
+class _SetCritic(nn.Module):
+    """One soft Q-network behind its own `SetEncoder`: ``(obs, action) -> q [...]``."""
+
+    hidden_sizes: Sequence[int]
+    set_slice: SetSlice
+    set_hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        x = SetEncoder(self.set_slice, self.set_hidden_sizes)(obs.astype(jnp.float32))
+        return MLP(self.hidden_sizes, 1)(jnp.concatenate([x, action], axis=-1))[..., 0]
+
+
+class SetTwinCritic(nn.Module):
+    """`TwinCritic` for observations with a set of rows: ``num_critics`` independent
+    `_SetCritic` networks (encoder included), their parameters stacked on a leading axis by
+    ``nn.vmap``. ``__call__(obs [..., O], action [..., A]) -> q [..., num_critics]``."""
+
+    hidden_sizes: Sequence[int]
+    num_critics: int
+    set_slice: SetSlice
+    set_hidden_sizes: Sequence[int] = (64, 64)
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        critics = nn.vmap(
+            _SetCritic, variable_axes={"params": 0}, split_rngs={"params": True},
+            in_axes=None, out_axes=-1, axis_size=self.num_critics,
+        )
+        return critics(self.hidden_sizes, self.set_slice, self.set_hidden_sizes,
+                       name="critics")(obs, action)
 
 
 def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:
@@ -153,7 +251,7 @@ class SACNetworks:
     """
 
     actor: Actor
-    critic: TwinCritic
+    critic: TwinCritic | SetTwinCritic
     observation_size: int
     action_size: int
 
@@ -177,8 +275,16 @@ def make_networks(
     hidden_sizes: Sequence[int] = (400, 300),
     log_std_bounds: tuple[float, float] = (-5.0, 2.0),
     num_critics: int = 2,
+    set_slice: Sequence[int] = (),
+    set_hidden_sizes: Sequence[int] = (64, 64),
 ) -> SACNetworks:
-    """Actor and twin critics with the same hidden layers (thesis Sec. 3.5.2: 400 x 300)."""
+    """Actor and twin critics with the same hidden layers (thesis Sec. 3.5.2: 400 x 300).
+
+    ``set_slice`` ``(start, count, width)``: the observation entries ``start`` to
+    ``start + count * width`` are ``count`` unordered rows, and actor and critics each read the
+    observation through a `SetEncoder` (per-row layers ``set_hidden_sizes``); ``()`` (default)
+    feeds the flat observation to the MLPs, as the thesis.
+    """
     if observation_size <= 0 or action_size <= 0:
         raise ValueError(
             f"observation_size and action_size must be positive, got {observation_size}, "
@@ -186,9 +292,15 @@ def make_networks(
         )
     hidden = tuple(int(h) for h in hidden_sizes)
     lo, hi = log_std_bounds
+    set_slice = check_set_slice(set_slice, observation_size)
+    set_hidden = tuple(int(h) for h in set_hidden_sizes)
+    if set_slice and (not set_hidden or any(h <= 0 for h in set_hidden)):
+        raise ValueError(f"set_hidden_sizes must be positive ints, got {set_hidden_sizes}")
+    critic = (SetTwinCritic(hidden, num_critics, set_slice, set_hidden) if set_slice
+              else TwinCritic(hidden, num_critics))
     return SACNetworks(
-        actor=Actor(action_size, hidden, float(lo), float(hi)),
-        critic=TwinCritic(hidden, num_critics),
+        actor=Actor(action_size, hidden, float(lo), float(hi), set_slice, set_hidden),
+        critic=critic,
         observation_size=int(observation_size),
         action_size=int(action_size),
     )

@@ -42,6 +42,23 @@ PRESETS = MappingProxyType({"installation": INSTALLATION, "pendulum": PENDULUM})
 """``train.py --env`` name -> its defaults."""
 
 
+NETWORKS = ("mlp", "set")
+"""``--network`` choices of ``train.py`` and the benchmarks (`network_fields`)."""
+
+
+def network_fields(network: str) -> dict:
+    """`SACConfig` fields of ``--network``: ``{}`` for ``"mlp"`` (the thesis's networks on the
+    flat observation), the installation observation's connector rows as ``set_slice`` for
+    ``"set"`` (an order-invariant encoder in front, `mjxassembly.sac.networks.SetEncoder`)."""
+    if network not in NETWORKS:
+        raise ValueError(f"network must be one of {NETWORKS}, got {network!r}")
+    if network == "mlp":
+        return {}
+    from mjxassembly.envs.installation_task import CONNECTOR_SET
+
+    return {"set_slice": CONNECTOR_SET}
+
+
 def grad_updates(preset, num_envs: int) -> int:
     """Gradient steps per epoch of ``num_envs`` new transitions at the preset's update-to-data
     ratio (at least one)."""

@@ -58,7 +58,13 @@ from jax.sharding import PartitionSpec as P
 from mjxassembly import sharding
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
-from mjxassembly.sac.networks import Params, SACNetworks, make_networks, sample_squashed
+from mjxassembly.sac.networks import (
+    Params,
+    SACNetworks,
+    check_set_slice,
+    make_networks,
+    sample_squashed,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -74,6 +80,11 @@ class SACConfig:
         num_timesteps: total environment steps to train for (rounded up to whole epochs).
         batch_size: minibatch size of each gradient step (thesis: 256).
         hidden_sizes: hidden layer widths shared by actor and critics (thesis: 400 x 300).
+        set_slice: ``(start, count, width)`` of an unordered set of observation rows that actor
+            and critics read through an order-invariant `~mjxassembly.sac.networks.SetEncoder`
+            (the installation task's connectors: ``InstallationEnv.CONNECTOR_SET``); ``()``
+            (default): plain MLPs on the flat observation, as the thesis.
+        set_hidden_sizes: widths of the per-row layers of the set encoder.
         learning_rate: initial Adam learning rate of actor and critics.
         alpha_learning_rate: Adam learning rate of log(alpha) (not lowered by the LR strategy).
         discount: gamma (thesis: 0.99).
@@ -115,6 +126,8 @@ class SACConfig:
     num_timesteps: int = 1_000_000
     batch_size: int = 256
     hidden_sizes: tuple[int, ...] = (400, 300)
+    set_slice: tuple[int, ...] = ()
+    set_hidden_sizes: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-4
     alpha_learning_rate: float = 3e-4
     discount: float = 0.99
@@ -140,7 +153,8 @@ class SACConfig:
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("hidden_sizes", "log_std_bounds", "lr_thresholds", "lr_factors"):
+        for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
+                     "lr_thresholds", "lr_factors"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
 
         def fail(msg: str):
@@ -163,6 +177,14 @@ class SACConfig:
                 "hidden_sizes must be a non-empty sequence of positive ints, got "
                 f"{self.hidden_sizes}"
             )
+        try:
+            check_set_slice(self.set_slice)
+        except ValueError as e:
+            fail(str(e))
+        if not self.set_hidden_sizes or any(
+                int(h) != h or h <= 0 for h in self.set_hidden_sizes):
+            fail("set_hidden_sizes must be a non-empty sequence of positive ints, got "
+                 f"{self.set_hidden_sizes}")
         if self.batch_size > self.buffer_size:
             fail(f"batch_size ({self.batch_size}) is larger than buffer_size ({self.buffer_size})")
         if self.num_envs > self.buffer_size:
@@ -207,6 +229,14 @@ class SACConfig:
     def num_epochs(self) -> int:
         """Epochs to reach ``num_timesteps`` env steps."""
         return -(-self.num_timesteps // self.num_envs)
+
+
+def networks_for(config: SACConfig, observation_size: int, action_size: int) -> SACNetworks:
+    """The actor and critics ``config`` describes for these sizes (`make_networks`)."""
+    return make_networks(
+        observation_size, action_size, config.hidden_sizes, config.log_std_bounds,
+        set_slice=config.set_slice, set_hidden_sizes=config.set_hidden_sizes,
+    )
 
 
 @flax.struct.dataclass
@@ -453,9 +483,7 @@ class Trainer:
         self.config = config
         self.hook = hook if hook is not None else EpisodeHook()
         self.self_resetting = resets_itself(env)
-        self.networks: SACNetworks = make_networks(
-            obs_size, env.action_size, config.hidden_sizes, config.log_std_bounds
-        )
+        self.networks: SACNetworks = networks_for(config, obs_size, env.action_size)
         self.target_entropy = (
             float(-env.action_size) if config.target_entropy is None else config.target_entropy
         )
