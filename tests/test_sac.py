@@ -167,27 +167,29 @@ def test_set_encoder_ignores_the_order_of_the_set_rows_only():
     obs_size, (start, count, width) = 234, (60, 29, 6)
     nets = make_networks(obs_size, 6, (32, 32), set_slice=(start, count, width),
                          set_hidden_sizes=(16, 16))
-    actor_params, critic_params = nets.init(jax.random.PRNGKey(0))
+    # jitted: eager Flax init of the vmapped critics takes ~10 s on the CPU, jitted ~3 s
+    actor_params, critic_params = jax.jit(nets.init)(jax.random.PRNGKey(0))
+    actor, critic = jax.jit(nets.actor_apply), jax.jit(nets.critic_apply)  # one compile each
     obs = jax.random.normal(jax.random.PRNGKey(1), (5, obs_size))
     act = jnp.tanh(jax.random.normal(jax.random.PRNGKey(2), (5, 6)))
     rows = np.random.default_rng(0).permutation(count)
     perm = np.concatenate([np.arange(start),
                            start + (rows[:, None] * width + np.arange(width)).ravel()])
     assert not np.array_equal(perm, np.arange(obs_size))
-    mean, log_std = nets.actor_apply(actor_params, obs)
-    q = nets.critic_apply(critic_params, obs, act)
-    mean_p, log_std_p = nets.actor_apply(actor_params, obs[:, perm])
+    mean, log_std = actor(actor_params, obs)
+    q = critic(critic_params, obs, act)
+    mean_p, log_std_p = actor(actor_params, obs[:, perm])
     np.testing.assert_allclose(mean_p, mean, atol=1e-5)
     np.testing.assert_allclose(log_std_p, log_std, atol=1e-5)
-    np.testing.assert_allclose(nets.critic_apply(critic_params, obs[:, perm], act), q, atol=1e-5)
+    np.testing.assert_allclose(critic(critic_params, obs[:, perm], act), q, atol=1e-5)
     assert q.shape == (5, 2) and not np.allclose(q[:, 0], q[:, 1])
     for entry in (3, start + 7):  # outside the set, inside one row
         moved = obs.at[:, entry].add(1.0)
-        assert not np.allclose(nets.actor_apply(actor_params, moved)[0], mean, atol=1e-4)
-        assert not np.allclose(nets.critic_apply(critic_params, moved, act), q, atol=1e-4)
+        assert not np.allclose(actor(actor_params, moved)[0], mean, atol=1e-4)
+        assert not np.allclose(critic(critic_params, moved, act), q, atol=1e-4)
     policy = make_inference_fn(SACConfig(hidden_sizes=(32, 32), set_slice=(start, count, width),
                                          set_hidden_sizes=(16, 16)), obs_size, 6)
-    np.testing.assert_allclose(policy(actor_params, obs), jnp.tanh(mean), atol=1e-6)
+    np.testing.assert_allclose(jax.jit(policy)(actor_params, obs), jnp.tanh(mean), atol=1e-6)
 
 
 @pytest.mark.parametrize("set_slice, message", [
