@@ -60,7 +60,6 @@ def add_training_arguments(parser) -> None:
                              "(SACConfig.set_slice)")
 
 
-
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
                             seed: int = 0, grad_updates: int | None = None,
                             buffer_size: int = 1_000_000, reports: int = 100,

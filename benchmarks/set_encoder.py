@@ -49,15 +49,9 @@ def run(network: str, seed: int, args) -> dict:
     csv = Path(args.out) / f"{network}_s{seed}.csv"
     if csv.exists():
         csv.unlink()
-    sink = report.CSVSink(csv)
     bar = report.ProgressBar(total=config.num_timesteps, desc=f"{network} seed {seed}")
-
-    def progress(step, metrics):
-        sink(step, metrics)
-        bar(step, metrics)
-
     t0 = time.perf_counter()
-    _, m = train(env, config, progress_fn=progress)
+    _, m = train(env, config, progress_fn=report.fan_out(report.CSVSink(csv), bar))
     bar.close()
     return {"network": network, "seed": seed, "eval_success_rate": m["eval/success_rate"],
             "eval_episode_length": m.get("eval/episode_length"),
@@ -66,29 +60,23 @@ def run(network: str, seed: int, args) -> dict:
 
 
 def plot(out: Path, results: list[dict]) -> Path:
-    import csv
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from mjxassembly import report
+
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for network in NETWORKS:
-        curves = []
-        for r in results:
-            if r["network"] != network:
-                continue
-            with open(out / f"{network}_s{r['seed']}.csv", newline="") as f:
-                rows = list(csv.DictReader(f))
-            curves.append(([float(x["step"]) for x in rows],
-                           [float(x["training/success_rate"] or "nan") for x in rows]))
+        curves = [report.read_csv(out / f"{network}_s{r['seed']}.csv")
+                  for r in results if r["network"] == network]
         if not curves:
             continue
-        n = min(len(c[0]) for c in curves)
-        steps = np.asarray(curves[0][0][:n])
-        ys = np.asarray([c[1][:n] for c in curves])
+        n = min(len(c["step"]) for c in curves)
+        steps = np.asarray(curves[0]["step"][:n])
+        ys = np.asarray([c["training/success_rate"][:n] for c in curves])
         label = {"mlp": "plain MLP", "set": "set encoder"}[network]
         ax.plot(steps, np.nanmean(ys, axis=0), label=f"{label} ({len(curves)} seeds)")
         ax.fill_between(steps, np.nanmin(ys, axis=0), np.nanmax(ys, axis=0), alpha=0.2)

@@ -343,6 +343,7 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"batch_size": -1}, "batch_size"),
         ({"hidden_sizes": ()}, "hidden_sizes"),
         ({"hidden_sizes": (64, 0)}, "hidden_sizes"),
+        ({"set_hidden_sizes": (16, 0)}, "set_hidden_sizes"),
         ({"batch_size": 512, "buffer_size": 256, "learning_starts": 10}, "larger than buffer_size"),
         ({"tau": 0.0}, "tau"),
         ({"tau": 1.5}, "tau"),

@@ -79,7 +79,6 @@ from flax import struct
 from mjxassembly import kinematics, physics, spatial
 from mjxassembly.envs import installation_task as task
 from mjxassembly.envs.installation_task import (
-    CONNECTOR_SET,
     CURRICULUM_SIZE,
     HARDWARE,
     MAX_SCREWS,
@@ -668,9 +667,6 @@ class InstallationEnv(Env):
     """
 
     auto_reset = True
-    CONNECTOR_SET = CONNECTOR_SET
-    """``(60, 29, 6)``: where the connector rows sit in the flat observation, for an
-    order-invariant network (``SACConfig.set_slice``, ``train.py --network set``)."""
 
     def __init__(self, config: InstallationConfig | None = None, mj_model=None, storage_poses=None):
         self.config = config if config is not None else default_config()

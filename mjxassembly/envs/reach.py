@@ -40,6 +40,8 @@ class ReachConfig:
         for name in ("arena", "max_step", "goal_radius", "max_episode_steps", "num_goals"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ReachConfig.{name} must be positive, got {getattr(self, name)}")
+        if int(self.num_goals) != self.num_goals:
+            raise ValueError(f"ReachConfig.num_goals must be an int, got {self.num_goals}")
 
 
 class ReachEnv(Env):
@@ -53,8 +55,6 @@ class ReachEnv(Env):
 
     def __init__(self, config: ReachConfig | None = None):
         self.config = config if config is not None else ReachConfig()
-        if int(self.config.num_goals) != self.config.num_goals:
-            raise ValueError(f"ReachConfig.num_goals must be an int, got {self.config.num_goals}")
 
     @property
     def observation_size(self) -> int:
@@ -84,16 +84,16 @@ class ReachEnv(Env):
         a = self.config.arena
         k = int(self.config.num_goals)
         key_pos, key_goal = jax.random.split(rng)
-        key_obs = jax.random.fold_in(rng, 1)
+        key_obs = jax.random.fold_in(rng, 1) if k > 1 else None  # shuffles the goal rows
         pos = jax.random.uniform(key_pos, (2,), minval=-a, maxval=a)
         goals = jax.random.uniform(key_goal, (k, 2), minval=-a, maxval=a)
         zero = jnp.zeros(())
         info = {"elapsed_steps": jnp.zeros((), jnp.int32), "truncation": zero}
-        if k > 1:
+        if key_obs is not None:
             info["key"] = key_obs
         return State(
             pipeline_state=jnp.concatenate([pos, goals.reshape(-1)]),
-            obs=self._observe(pos, goals, key_obs if k > 1 else None),
+            obs=self._observe(pos, goals, key_obs),
             reward=zero,
             done=zero,
             metrics={"success": zero},

@@ -82,7 +82,7 @@ class SACConfig:
         hidden_sizes: hidden layer widths shared by actor and critics (thesis: 400 x 300).
         set_slice: ``(start, count, width)`` of an unordered set of observation rows that actor
             and critics read through an order-invariant `~mjxassembly.sac.networks.SetEncoder`
-            (the installation task's connectors: ``InstallationEnv.CONNECTOR_SET``); ``()``
+            (the installation task's connectors: ``installation_task.CONNECTOR_SET``); ``()``
             (default): plain MLPs on the flat observation, as the thesis.
         set_hidden_sizes: widths of the per-row layers of the set encoder.
         learning_rate: initial Adam learning rate of actor and critics.
@@ -172,19 +172,14 @@ class SACConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
                 fail(f"{name} must be a non-negative integer, got {value!r}")
-        if not self.hidden_sizes or any(int(h) != h or h <= 0 for h in self.hidden_sizes):
-            fail(
-                "hidden_sizes must be a non-empty sequence of positive ints, got "
-                f"{self.hidden_sizes}"
-            )
+        for name in ("hidden_sizes", "set_hidden_sizes"):
+            sizes = getattr(self, name)
+            if not sizes or any(int(h) != h or h <= 0 for h in sizes):
+                fail(f"{name} must be a non-empty sequence of positive ints, got {sizes}")
         try:
             check_set_slice(self.set_slice)
         except ValueError as e:
             fail(str(e))
-        if not self.set_hidden_sizes or any(
-                int(h) != h or h <= 0 for h in self.set_hidden_sizes):
-            fail("set_hidden_sizes must be a non-empty sequence of positive ints, got "
-                 f"{self.set_hidden_sizes}")
         if self.batch_size > self.buffer_size:
             fail(f"batch_size ({self.batch_size}) is larger than buffer_size ({self.buffer_size})")
         if self.num_envs > self.buffer_size:
