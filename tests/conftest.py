@@ -1,8 +1,20 @@
 """Test-session setup shared by every test module: the XLA:CPU flags of
 :mod:`mjxassembly.xla_flags` (a batched-Cholesky deadlock on 2 cores, MJX compile time growing
 with chain depth), set before JAX initialises its backend, so here rather than in each test.
+
+The tests also compile without LLVM's optimisation passes (``--xla_backend_optimization_level=0``,
+tests only: the library and ``train.py`` keep XLA's default). The suite is mostly compile time
+(every env config, engine and batch is a new program). On the 2-core CPU, O0 cut the
+installation env's reset compile from 16.8 s to 6.4 s, its step from 11.0 s to 5.3 s and the
+3-segment MJX cable rollout from 22.5 s to 13.5 s. Run time got longer where it dominates: the
+two reach-learning tests took 33 s and 15 s instead of 28 s and 12 s. Subprocesses the tests
+start inherit the flag through ``XLA_FLAGS``.
 """
+
+import os
 
 from mjxassembly.xla_flags import set_cpu_flags  # never imports JAX
 
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 set_cpu_flags()

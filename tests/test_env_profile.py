@@ -21,19 +21,20 @@ def test_leaves_drop_an_event_that_encloses_others():
 
 def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
     def f(x):
-        with jax.named_scope("physics"):
-            y = jnp.sin(x) @ x
-        with jax.named_scope("observe"):
-            z = jnp.cumsum(y, 0) * 2.0
-        return jnp.tanh(z) + 1.0
+        with jax.named_scope("physics"):  # three transcendentals per element of 512 x 512
+            y = jnp.sin(jnp.cos(x) * jnp.exp(x))
+        with jax.named_scope("observe"):  # a running sum over 16 x 512
+            z = jnp.cumsum(y[:16], 0) * 2.0
+        return y, z + 1.0  # (y whole: else XLA computes only the rows that z reads)
 
-    x = jnp.ones((256, 256))[None]
+    x = jnp.ones((512, 512))[None]
     compiled = jax.jit(jax.vmap(f)).lower(x).compile()
     jax.block_until_ready(compiled(x))
     out = env_profile.trace_step(compiled, (x,), 3, str(tmp_path))
     assert out["calls"] == 3 and out["kernel_ms"] > 0
     assert out["wall_ms"] >= out["kernel_ms"] * 0.5  # kernels overlap threads at most a little
-    # the matrix product is the costliest op and lies in the physics scope
+    # the costliest fusion lies in the physics scope (an elementwise one: XLA:CPU drops the
+    # metadata of dots, which op_scopes then gives their users' scope)
     assert max(out["scopes"], key=lambda k: out["scopes"][k]["kernel_ms"]) == "physics"
     assert "observe" in out["scopes"]
     assert sum(s["kernel_ms"] for s in out["scopes"].values()) == pytest.approx(out["kernel_ms"])
