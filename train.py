@@ -80,6 +80,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
                         "observation; 'set' = the 29 connector rows through an order-invariant "
                         "encoder first (installation only; see SACConfig.set_slice)")
+    p.add_argument("--scripted-explore", type=float, metavar="F",
+                   help="share of the envs (0-1) whose random-phase actions are a noisy straight "
+                        "approach to the connector instead of uniform random ones (installation "
+                        "only; default 0, the thesis; see SACConfig.scripted_fraction)")
     p.add_argument("--buffer-size", type=int)
     p.add_argument("--learning-starts", type=int,
                    help="transitions before gradient steps (default 10k / 100, at most steps/2)")
@@ -107,13 +111,16 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
         ("batch_size", "batch_size"), ("hidden", "hidden_sizes"), ("lr", "learning_rate"),
         ("tau", "tau"), ("init_alpha", "init_alpha"), ("buffer_size", "buffer_size"),
         ("learning_starts", "learning_starts"), ("eval_interval", "eval_interval"),
-        ("grad_updates", "grad_updates_per_step"),
+        ("grad_updates", "grad_updates_per_step"), ("scripted_explore", "scripted_fraction"),
     ) if getattr(args, flag) is not None}
     if args.bootstrap_truncation is not None:
         given["bootstrap_truncation"] = args.bootstrap_truncation == "on"
     if args.network != "mlp" and env_name != "installation":
         raise SystemExit(f"--network {args.network} needs the installation env (its connector "
                          f"rows), not --env {env_name}")
+    if args.scripted_explore and env_name != "installation":
+        raise SystemExit(f"--scripted-explore needs the installation env (its scripted approach), "
+                         f"not --env {env_name}")
     given.update(presets.network_fields(args.network))
     return presets.sac_config(
         presets.PRESETS[env_name], device, args.steps, num_envs=args.num_envs,

@@ -59,9 +59,19 @@ def parse_size(text: str) -> tuple[int, ...]:
     return widths
 
 
-def reach(rows, threshold: float = THRESHOLD, window: int = 100) -> dict:
+def reach(rows, threshold: float = THRESHOLD, window: int = 100, policy_from: int | None = None) -> dict:
     """Episodes and training minutes at the first chunk whose last-``window``-episode success
-    rate reaches ``threshold`` over a full window (chunk granularity), or None for both."""
+    rate reaches ``threshold`` over a full window (chunk granularity), or None for both.
+
+    ``policy_from``: an env step (the learning start of a run with scripted exploration): only
+    rows at least ``window`` episodes past the first row at or after it count, so the window
+    holds the policy's own episodes and none of the scripted ones. (The episode count
+    reported still counts every episode, as the thesis's.)"""
+    if policy_from is not None:
+        start = next((r for r in rows if r["step"] >= policy_from), None)
+        if start is None:
+            return {"episodes_to_30": None, "minutes_to_30": None}
+        rows = [r for r in rows if r["training/episodes"] >= start["training/episodes"] + window]
     row = sac_run.first_reaching(rows, "training/success_rate", threshold,
                                  "training/window_episodes", window)
     if row is None:
@@ -103,14 +113,17 @@ def run_size(size: str, seeds, args, deadline) -> dict:
             continue
         config = sac_run.installation_sac_config(
             args.steps, args.num_envs, gpu, hidden=parse_size(size), seed=seed,
-            grad_updates=args.grad_updates, buffer_size=args.buffer_size, network=args.network)
+            grad_updates=args.grad_updates, buffer_size=args.buffer_size, network=args.network,
+            scripted_fraction=args.scripted_explore)
         key = jax.random.PRNGKey(seed)
         if compile_s is None:
             compile_s = sac_run.precompile(env, config, hook, key)
-        stop = (lambda rows: reach(rows)["episodes_to_30"] is not None) if args.stop_at_30 else None
+        policy_from = config.learning_starts if config.scripted_fraction > 0 else None
+        stop = ((lambda rows: reach(rows, policy_from=policy_from)["episodes_to_30"] is not None)
+                if args.stop_at_30 else None)
         rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv",
                                                deadline, stop)
-        results[str(seed)] = {**reach(rows),
+        results[str(seed)] = {**reach(rows, policy_from=policy_from),
                               **sac_run.run_summary(rows, stopped, env, config, compile_s)}
         r = results[str(seed)]
         to30 = ("not reached" if r["episodes_to_30"] is None

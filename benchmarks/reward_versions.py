@@ -45,7 +45,8 @@ def run(reward: str, args) -> dict:
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
-        buffer_size=args.buffer_size, reports=50, network=args.network)
+        buffer_size=args.buffer_size, reports=50, network=args.network,
+            scripted_fraction=args.scripted_explore)
     out = Path(args.out)
     csv = out / f"{reward}.csv"
     if csv.exists():

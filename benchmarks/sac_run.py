@@ -37,7 +37,7 @@ class BudgetReached(Exception):
 
 def add_training_arguments(parser) -> None:
     """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size``, ``--engine``,
-    ``--shaping-target``, ``--connector-order`` and ``--network`` (defaults:
+    ``--shaping-target``, ``--connector-order``, ``--network`` and ``--scripted-explore`` (defaults:
     :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device, the env's) to
     ``parser``."""
     parser.add_argument("--num-envs", type=int, help="parallel envs (default 64 GPU / 8 CPU)")
@@ -58,12 +58,16 @@ def add_training_arguments(parser) -> None:
                         help="'mlp' = the thesis's networks on the flat observation; 'set' = "
                              "the connector rows through an order-invariant encoder first "
                              "(SACConfig.set_slice)")
+    parser.add_argument("--scripted-explore", type=float, default=0.0, metavar="F",
+                        help="share of the envs whose random-phase actions are the env's noisy "
+                             "straight approach (SACConfig.scripted_fraction; 0 = uniform, the "
+                             "thesis)")
 
 
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
                             seed: int = 0, grad_updates: int | None = None,
                             buffer_size: int = 1_000_000, reports: int = 100,
-                            network: str = "mlp"):
+                            network: str = "mlp", scripted_fraction: float = 0.0):
     """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps
     (`mjxassembly.sac.presets.sac_config`), rounded up to whole chunks (at most one chunk,
     ``<= steps / reports``, longer) with 10 evaluations.
@@ -71,7 +75,8 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     ``num_envs``: None takes the preset's value for the device kind; ``grad_updates``: None
     takes one gradient step per env step (the preset's update-to-data ratio).
     ``reports``: about how many chunks (CSV rows, stage-change and budget checks) the run is
-    split into. ``network``: ``--network`` (`mjxassembly.sac.presets.network_fields`).
+    split into. ``network``: ``--network`` (`mjxassembly.sac.presets.network_fields`);
+    ``scripted_fraction``: ``--scripted-explore`` (`SACConfig.scripted_fraction`).
     """
     from mjxassembly.sac import presets
 
@@ -79,7 +84,7 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     return presets.sac_config(
         presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs, reports=reports,
         evaluations=10, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
-        **given, **presets.network_fields(network),
+        scripted_fraction=scripted_fraction, **given, **presets.network_fields(network),
     )
 
 
@@ -154,13 +159,14 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
 
 def run_summary(rows, stopped: bool, env, config, compile_seconds: float) -> dict:
     """The per-run fields of the result JSONs from :func:`train_recorded`'s ``rows``: device,
-    engine, env count, network, shaping target and connector order, env steps and episodes
+    engine, env count, network, scripted exploration share, shaping target and connector
+    order, env steps and episodes
     reached, last-100-episode success, wall and compile s (``config``: the run's
     `SACConfig`)."""
     last = rows[-1] if rows else {}
     return {
         "device": device_name(), "engine": env.physics.engine, "num_envs": config.num_envs,
-        "network": "set" if config.set_slice else "mlp",
+        "network": "set" if config.set_slice else "mlp", "scripted_fraction": config.scripted_fraction,
         "shaping_target": env.config.shaping_target, "connector_order": env.config.connector_order,
         "env_steps": last.get("step", 0), "episodes": last.get("training/episodes"),
         "success_rate_last_100": last.get("training/success_rate"),

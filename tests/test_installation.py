@@ -486,6 +486,29 @@ def test_best_shaping_target_keeps_r3_rising_towards_the_connector(env, fns):
     assert np.all(nearest_rt[-1] < rt0.max() - 0.5), nearest_rt  # the printed Eq. 3-9's drop
 
 
+@pytest.mark.parametrize("ramp", [{"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}, {}],
+                         ids=["fixed_setting", "default_start"])
+def test_scripted_action_reaches_the_nearest_connector(env, fns, ramp):
+    # InstallationEnv.scripted_action (the exploration of SACConfig.scripted_fraction) without
+    # its noise succeeds from Sec. 4.1's fixed setting (nearest connector on the ramp's top face:
+    # a straight line) and from the default start 30 mm in front of the ramp (nearest on the
+    # front face: aimed 20 mm above it). Aimed at the front connector itself, the 40 mm cup hit
+    # the sill in every episode (measured: 672 of 672 from stage 1's starts).
+    reset, step = fns
+    act = jax.jit(jax.vmap(lambda s, k: env.scripted_action(s, k, noise=0.0)))
+    state = reset(_keys(1), _curricula(ramp=ramp))
+    states = []
+    for t in range(60):
+        state = step(state, act(state, _keys(t)))
+        states.append(state)
+    for first in _first_done(states):
+        assert first is not None and first[2] == 1.0, _first_done(states)
+    # the noise is per entry, within [-1, 1]
+    noisy = jax.jit(jax.vmap(env.scripted_action))(state, _keys(2))
+    assert np.all(np.abs(np.asarray(noisy)) <= 1.0)
+    assert not np.allclose(np.asarray(noisy), np.asarray(act(state, _keys(2))))
+
+
 # ---------------------------------------------------------------------------------------------
 # determinism, scan vs loop, auto-reset
 
@@ -646,10 +669,13 @@ def test_pick_and_place_trajectory_carries_the_hardware(env):
 def test_render_video_with_osmesa(tmp_path):
     # Rendering needs OpenGL; run it in a fresh process with MUJOCO_GL=osmesa (set before
     # MuJoCo is imported). Skipped when no GL library is installed here.
+    import ctypes.util
     import os
     import subprocess
     import sys
 
+    if ctypes.util.find_library("OSMesa") is None:
+        pytest.skip("no OSMesa library here (libOSMesa)")
     code = (
         "import numpy as np\n"
         "from mjxassembly import render, scene\n"

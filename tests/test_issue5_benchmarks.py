@@ -36,6 +36,9 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     assert sac_run.installation_sac_config(400, 4, gpu=False, network="set").set_slice == (60, 29, 6)
     with pytest.raises(ValueError, match="network must be one of"):
         sac_run.installation_sac_config(400, 4, gpu=False, network="gnn")
+    # --scripted-explore: the share of envs exploring with the env's scripted approach
+    assert q.scripted_fraction == 0.0
+    assert sac_run.installation_sac_config(400, 4, gpu=False, scripted_fraction=0.5).scripted_fraction == 0.5
 
 
 def test_first_reaching_needs_a_full_window_and_skips_nan():
@@ -91,6 +94,21 @@ def test_network_size_parsing_reach_and_seed_statistics():
          "wall_seconds": 150.0},
     ]
     assert network_sizes.reach(rows) == {"episodes_to_30": 2400.0, "minutes_to_30": 2.5}  # 150 s / 60
+    # With scripted exploration the window must hold the policy's episodes only: rows count
+    # from 100 episodes past the first row at the learning start (step 10,000).
+    scripted = [
+        {"step": 8000, "training/success_rate": 0.40, "training/window_episodes": 100.0,
+         "training/episodes": 300.0, "wall_seconds": 10.0},  # the random phase's successes
+        {"step": 10000, "training/success_rate": 0.35, "training/window_episodes": 100.0,
+         "training/episodes": 380.0, "wall_seconds": 12.0},
+        {"step": 12000, "training/success_rate": 0.31, "training/window_episodes": 100.0,
+         "training/episodes": 450.0, "wall_seconds": 30.0},  # 70 policy episodes: too few
+        {"step": 14000, "training/success_rate": 0.32, "training/window_episodes": 100.0,
+         "training/episodes": 500.0, "wall_seconds": 60.0},
+    ]
+    assert network_sizes.reach(scripted)["episodes_to_30"] == 300.0
+    assert network_sizes.reach(scripted, policy_from=10000) == {"episodes_to_30": 500.0, "minutes_to_30": 1.0}
+    assert network_sizes.reach(scripted, policy_from=20000)["episodes_to_30"] is None
     runs = {"400x300": {"0": {"episodes_to_30": 2000.0, "minutes_to_30": 2.0},
                         "1": {"episodes_to_30": 3000.0, "minutes_to_30": 4.0},
                         "2": {"episodes_to_30": None, "minutes_to_30": None}}}

@@ -64,6 +64,15 @@ def test_set_network_needs_the_installation_env_and_fills_the_connector_rows():
                                     "cpu").set_slice == ()
 
 
+def test_scripted_explore_flag_needs_the_installation_env():
+    with pytest.raises(SystemExit, match="--scripted-explore needs the installation env"):
+        train_script.main(["--env", "pendulum", "--scripted-explore", "0.5", "--steps", "400"])
+    args = train_script._parser().parse_args(["--scripted-explore", "0.5", "--steps", "400"])
+    assert train_script._sac_config(args, "installation", "cpu").scripted_fraction == 0.5
+    assert train_script._sac_config(train_script._parser().parse_args([]), "installation",
+                                    "cpu").scripted_fraction == 0.0
+
+
 def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
     with pytest.raises(CheckpointError, match="no config.json"):
         runs.load_run(tmp_path)

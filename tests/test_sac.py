@@ -143,8 +143,11 @@ def test_squashed_log_prob_matches_float64(u):
     assert np.isfinite(float(ours))
     np.testing.assert_allclose(float(ours), direct, rtol=2e-6, atol=1e-5)
     if abs(u) >= 10:  # the naive float32 form is useless here: 1 - tanh(u)^2 rounds to 0
-        naive = jnp.log(1.0 - jnp.tanh(jnp.float32(u)) ** 2)
-        assert not np.isfinite(float(naive))
+        # (numpy's correctly rounded float32 tanh: XLA's approximation differs with the
+        # optimisation level, and at O0 stays just below 1)
+        with np.errstate(divide="ignore"):
+            naive = np.log(np.float32(1.0) - np.tanh(np.float32(u)) ** 2)
+        assert not np.isfinite(naive)
 
 
 def test_networks_shapes_bounds_and_twin_critics():
@@ -356,6 +359,8 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"lr_factors": (0.5, 2.0)}, "lr_factors"),
         ({"target_entropy": float("nan")}, "target_entropy"),
         ({"log_std_bounds": (2.0, -5.0)}, "log_std_bounds"),
+        ({"scripted_fraction": 1.5}, "scripted_fraction"),
+        ({"scripted_fraction": -0.1}, "scripted_fraction"),
     ],
 )
 def test_config_validation(changes, message):
@@ -479,6 +484,38 @@ def test_hook_explore_mask_gives_those_envs_random_actions():
     np.testing.assert_array_equal(masked[:8], plain[:8])  # random phase: identical
     np.testing.assert_array_equal(masked[8], plain[8])  # env 0 at epoch 4: the policy's action
     assert not np.allclose(masked[9], plain[9])  # env 1: a uniform draw instead
+
+
+def test_scripted_exploration_replaces_the_uniform_actions_of_its_share_of_envs():
+    # SACConfig.scripted_fraction = 0.5 of 4 envs: envs 0 and 1 take ReachEnv.scripted_action
+    # (a noisy move at the nearest goal) in the random phase and reach a goal in most
+    # episodes; envs 2 and 3 keep the uniform draws of a run without it, transition for
+    # transition. Buffer row = epoch * num_envs + env; in ReachEnv only success is terminal.
+    env = ReachEnv(ReachConfig(num_goals=4))
+    base = SACConfig(num_envs=4, num_timesteps=4000, batch_size=8, hidden_sizes=(8,),
+                     buffer_size=2000, learning_starts=2000, epochs_per_chunk=400,
+                     episode_length=50)
+    data = {}
+    for fraction in (0.0, 0.5):
+        trainer = get_trainer(env, dataclasses.replace(base, scripted_fraction=fraction))
+        state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 400)
+        assert int(state.buffer.size) == 1600  # all of it in the random phase
+        data[fraction] = jax.tree.map(lambda x: np.asarray(x[:1600]).reshape(400, 4, *x.shape[1:]),
+                                      state.buffer.data)
+    plain, mixed = data[0.0], data[0.5]
+    np.testing.assert_array_equal(mixed.action[:, 2:], plain.action[:, 2:])
+    np.testing.assert_array_equal(mixed.reward[:, 2:], plain.reward[:, 2:])
+    assert not np.allclose(mixed.action[:, :2], plain.action[:, :2])
+    successes = (mixed.discount == 0).sum(axis=0)
+    uniform = (plain.discount == 0).sum(axis=0)
+    # a goal is 0.0-1.4 m away at 0.1 m a step: scripted episodes take a few steps each
+    assert successes[:2].min() >= 40 and successes[:2].min() >= 5 * max(uniform.max(), 1)
+
+
+def test_scripted_exploration_needs_an_env_that_scripts():
+    with pytest.raises(ValueError, match="scripted_action"):
+        get_trainer(PendulumEnv(), SACConfig(num_timesteps=100, learning_starts=10,
+                                             scripted_fraction=0.5))
 
 
 # ----- success window and LR strategy ------------------------------------------------------

@@ -173,6 +173,20 @@ class InstallationConfig:
     """The suction cup touching the hardware faster than this (m/s, tool speed over the control
     step) is a crash; slower touching is allowed (Sec. 3.5.1: "the sucker crushed into the
     hardware")."""
+    scripted_speed: float = 1.0
+    """Approach speed of :meth:`InstallationEnv.scripted_action` (fraction of
+    ``max_linear_speed``) farther than 50 mm from its connector; inside that it slows in
+    proportion to the distance, down to a quarter (0.0375 m/s at the defaults, under
+    ``crash_speed``)."""
+    scripted_clearance: float = 0.02
+    """Height (m) above a side-facing connector that :meth:`InstallationEnv.scripted_action`
+    aims at (times ``1 - max(n_z, 0)`` of the connector's axis n: 0 for a top face). The
+    default is the suction cup's radius. Measured with noise 0.3 at full speed (16 envs, 300
+    steps): Task 1 stage 1 83 % of 332 episodes succeed, the fixed setting of Sec. 4.1 80 %,
+    stage 8 39 %; aiming at the connector itself, 2 %, 38 % and 34 % (the cup hits the sill)."""
+    scripted_noise: float = 0.3
+    """Standard deviation of the Gaussian noise :meth:`InstallationEnv.scripted_action` adds to
+    each of its six action entries (before clipping to [-1, 1])."""
     ur2_speed: float = 0.1
     """Speed of UR5e-2's scripted LIN motion to the target screw point (m/s)."""
     ur2_standoff: float = 0.003
@@ -271,6 +285,13 @@ class InstallationConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
+        if not (isinstance(self.scripted_speed, (int, float)) and 0 < self.scripted_speed <= 1):
+            raise ValueError(f"InstallationConfig.scripted_speed must be in (0, 1], got {self.scripted_speed!r}")
+        if not (isinstance(self.scripted_clearance, (int, float)) and 0 <= self.scripted_clearance < 0.2):
+            raise ValueError(f"InstallationConfig.scripted_clearance must be in [0, 0.2) m, got {self.scripted_clearance!r}")
+        if not (isinstance(self.scripted_noise, (int, float)) and math.isfinite(self.scripted_noise)
+                and self.scripted_noise >= 0):
+            raise ValueError(f"InstallationConfig.scripted_noise must be >= 0, got {self.scripted_noise!r}")
         if self.fuse_draw_check not in (None, True, False):
             raise ValueError(f"fuse_draw_check must be None or a bool, got {self.fuse_draw_check!r}")
         if self.observation not in OBSERVATIONS:
@@ -1332,10 +1353,10 @@ class InstallationEnv(Env):
 
     # --- reward ----------------------------------------------------------------------------
 
-    def _reward_terms(self, data, ep):
-        """Terms of Eq. (3-9): the distance to the nearest connector (success), and the
-        distance, axis angle and distance to the target screw of the connector ``m`` the shaping
-        refers to (``config.shaping_target``)."""
+    def _shaping_connector(self, data, ep):
+        """``(sites [K], dist [K], angle [K], m [])``: the episode's connector sites, their
+        distances to the tool and axis angles, and the index of the one the shaping refers to
+        (``config.shaping_target``)."""
         geo, cfg = self._geo, self.config
         conn = jnp.asarray(geo.connector_sites)[ep.hardware]
         p_tool = data.site_xpos[geo.tool_site]
@@ -1347,6 +1368,53 @@ class InstallationEnv(Env):
             m = jnp.argmin(dist)
         else:
             m = jnp.argmin(task.shaping_cost(dist, angle, cfg.reward, cfg.reward_config))
+        return conn, dist, angle, m
+
+    def scripted_action(self, state: State, key: jax.Array, noise: float | None = None) -> jax.Array:
+        """A noisy straight approach, for exploration (``SACConfig.scripted_fraction``).
+
+        The linear part points from the tool centre at the nearest connector (Eq. 3-9's, whatever
+        ``config.shaping_target``), raised by ``config.scripted_clearance`` where the connector
+        faces sideways, at ``config.scripted_speed`` of the speed limit, slowing inside 50 mm
+        (see the field); the angular part is zero. Gaussian noise of
+        ``config.scripted_noise`` is added to all six entries and the result clipped to
+        [-1, 1]. Not the thesis (its SAC explores with uniform random actions); uniform actions
+        hardly move the tool and reach no connector (RESULTS.md), and this puts successful
+        approaches (and collisions near the hardware) into the replay buffer.
+
+        Args:
+          state: :class:`State` of one environment.
+          key: PRNG key of the noise.
+          noise: the noise's standard deviation; None: ``config.scripted_noise``.
+
+        Returns:
+          ``[6]`` action, as :meth:`step` takes it (in ``config.frame``'s axes).
+        """
+        cfg, data = self.config, state.data
+        conn, dist, _, _ = self._shaping_connector(data, state.task.episode)
+        target = conn[jnp.argmin(dist)]
+        v = data.site_xpos[target] - data.site_xpos[self._geo.tool_site]
+        # Aim above a connector on a side face (scripted_clearance; none on a top face): the
+        # 40 mm cup reaches the 15 mm capture radius of the ramp's front connectors only from
+        # above, its rim clear of the sill 8 mm below them; aimed lower, it lands on the sill.
+        n_z = data.site_xmat[target][2, 2]
+        v = v.at[2].add(cfg.scripted_clearance * (1.0 - jnp.clip(n_z, 0.0, 1.0)))
+        if cfg.frame == "tool":  # world -> tool axes, as step() maps them back
+            v = data.site_xmat[self._geo.tool_site].T @ v
+        d = jnp.linalg.norm(v)
+        speed = cfg.scripted_speed * jnp.clip(d / 0.05, 0.25, 1.0)
+        lin = speed * v / jnp.maximum(d, 1e-9)
+        action = jnp.concatenate([lin, jnp.zeros(3, lin.dtype)])
+        noise = cfg.scripted_noise if noise is None else noise
+        action = action + noise * jax.random.normal(key, (6,), lin.dtype)
+        return jnp.clip(action, -1.0, 1.0)
+
+    def _reward_terms(self, data, ep):
+        """Terms of Eq. (3-9): the distance to the nearest connector (success), and the
+        distance, axis angle and distance to the target screw of the connector ``m`` the shaping
+        refers to (``config.shaping_target``)."""
+        geo = self._geo
+        conn, dist, angle, m = self._shaping_connector(data, ep)
         screw = data.site_xpos[jnp.asarray(geo.screw_sites)[ep.hardware, ep.target_screw]]
         return {
             "min_distance": jnp.min(dist),

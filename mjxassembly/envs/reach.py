@@ -100,6 +100,17 @@ class ReachEnv(Env):
             info=info,
         )
 
+    def scripted_action(self, state: State, key: jax.Array) -> jax.Array:
+        """A noisy move at the nearest goal (``SACConfig.scripted_fraction``): full speed, the
+        last step shortened to land on it, plus Gaussian noise of 0.3 per entry, clipped."""
+        c = self.config
+        pos, goals = state.pipeline_state[:2], state.pipeline_state[2:].reshape(-1, 2)
+        rel = goals - pos
+        dist = jnp.linalg.norm(rel, axis=-1)
+        k = jnp.argmin(dist)
+        action = rel[k] / jnp.maximum(dist[k], 1e-9) * jnp.minimum(1.0, dist[k] / c.max_step)
+        return jnp.clip(action + 0.3 * jax.random.normal(key, (2,), action.dtype), -1.0, 1.0)
+
     def step(self, state: State, action: jax.Array) -> State:
         c = self.config
         pos, goals = state.pipeline_state[:2], state.pipeline_state[2:].reshape(-1, 2)

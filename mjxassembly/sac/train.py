@@ -101,6 +101,11 @@ class SACConfig:
         obs_dtype: storage dtype of buffered observations: "float32", "bfloat16" or "float16".
         learning_starts: stored transitions before gradient steps begin; until then actions are
             uniform random in [-1, 1].
+        scripted_fraction: share of the envs (the first ``round(f * num_envs)``) whose
+            exploration actions -- before ``learning_starts`` and where the hook's ``explore``
+            asks for them -- come from the env's ``scripted_action(state, key) -> [A]`` (e.g.
+            `InstallationEnv.scripted_action`, a noisy straight approach) instead of uniform
+            random actions. 0 (default): uniform only, as the thesis and SB3.
         grad_updates_per_step: gradient steps per epoch (per ``num_envs`` new transitions).
         target_entropy: entropy target Hbar of the temperature loss; None means -|A|.
         init_alpha: initial temperature alpha (> 0).
@@ -137,6 +142,7 @@ class SACConfig:
     buffer_size: int = 1_000_000
     obs_dtype: str = "float32"
     learning_starts: int = 1_000
+    scripted_fraction: float = 0.0
     grad_updates_per_step: int = 1
     target_entropy: float | None = None
     init_alpha: float = 1.0
@@ -198,6 +204,9 @@ class SACConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 fail(f"{name} must be positive and finite, got {value!r}")
+        if not (isinstance(self.scripted_fraction, (int, float)) and not isinstance(self.scripted_fraction, bool)
+                and 0.0 <= self.scripted_fraction <= 1.0):
+            fail(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction!r}")
         if not 0.0 < self.tau <= 1.0:
             fail(f"tau must be in (0, 1], got {self.tau!r}")
         if not 0.0 <= self.discount <= 1.0:
@@ -478,6 +487,11 @@ class Trainer:
         self.config = config
         self.hook = hook if hook is not None else EpisodeHook()
         self.self_resetting = resets_itself(env)
+        if config.scripted_fraction > 0 and not callable(getattr(env, "scripted_action", None)):
+            raise ValueError(
+                f"SACConfig.scripted_fraction={config.scripted_fraction} needs an env with "
+                f"scripted_action(state, key); {type(env).__name__} has none"
+            )
         self.networks: SACNetworks = networks_for(config, obs_size, env.action_size)
         self.target_entropy = (
             float(-env.action_size) if config.target_entropy is None else config.target_entropy
@@ -621,6 +635,12 @@ class Trainer:
             mean, log_std = self.networks.actor_apply(s.actor_params, obs)
             policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
             random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
+            n_scripted = round(c.scripted_fraction * mean.shape[0])
+            if n_scripted:  # (its key is folded out of key_random: runs without stay bit-identical)
+                keys = jax.random.split(jax.random.fold_in(key_random, 1), mean.shape[0])
+                scripted = jax.vmap(self.env.scripted_action)(s.env_state, keys)
+                use = (jnp.arange(mean.shape[0]) < n_scripted)[:, None]
+                random_action = jnp.where(use, scripted.astype(random_action.dtype), random_action)
             explore = s.buffer.size < c.learning_starts
             hook_explore = self._hook("explore")(s.extra)
             if hook_explore is not None:
