@@ -494,12 +494,13 @@ def test_scripted_exploration_replaces_the_uniform_actions_of_its_share_of_envs(
     env = ReachEnv(ReachConfig(num_goals=4))
     base = SACConfig(num_envs=4, num_timesteps=4000, batch_size=8, hidden_sizes=(8,),
                      buffer_size=2000, learning_starts=2000, epochs_per_chunk=400,
-                     episode_length=50)
-    data = {}
+                     episode_length=50, success_window=2000)
+    data, windows = {}, {}
     for fraction in (0.0, 0.5):
         trainer = get_trainer(env, dataclasses.replace(base, scripted_fraction=fraction))
         state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 400)
         assert int(state.buffer.size) == 1600  # all of it in the random phase
+        windows[fraction] = state.window
         data[fraction] = jax.tree.map(lambda x: np.asarray(x[:1600]).reshape(400, 4, *x.shape[1:]),
                                       state.buffer.data)
     plain, mixed = data[0.0], data[0.5]
@@ -510,6 +511,12 @@ def test_scripted_exploration_replaces_the_uniform_actions_of_its_share_of_envs(
     uniform = (plain.discount == 0).sum(axis=0)
     # a goal is 0.0-1.4 m away at 0.1 m a step: scripted episodes take a few steps each
     assert successes[:2].min() >= 40 and successes[:2].min() >= 5 * max(uniform.max(), 1)
+    # The scripted episodes stay out of the success window (LR strategy, curriculum), which is
+    # long enough to hold every episode here: its successes are exactly envs 2 and 3's.
+    w = windows[0.5]
+    assert int(w.count) < int(windows[0.0].count)
+    assert round(float(w.success_rate()) * int(w.count)) == int(uniform[2:].sum())
+    assert round(float(windows[0.0].success_rate()) * int(windows[0.0].count)) == int(uniform.sum())
 
 
 def test_scripted_exploration_needs_an_env_that_scripts():

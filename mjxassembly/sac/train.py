@@ -105,7 +105,10 @@ class SACConfig:
             exploration actions -- before ``learning_starts`` and where the hook's ``explore``
             asks for them -- come from the env's ``scripted_action(state, key) -> [A]`` (e.g.
             `InstallationEnv.scripted_action`, a noisy straight approach) instead of uniform
-            random actions. 0 (default): uniform only, as the thesis and SB3.
+            random actions. 0 (default): uniform only, as the thesis and SB3. Episodes that end on
+            a scripted action are not the policy's: they stay out of the success window and the
+            hook's episode counts (LR strategy, curriculum advancement), and count only in
+            ``training/episodes``.
         grad_updates_per_step: gradient steps per epoch (per ``num_envs`` new transitions).
         target_entropy: entropy target Hbar of the temperature loss; None means -|A|.
         init_alpha: initial temperature alpha (> 0).
@@ -635,17 +638,20 @@ class Trainer:
             mean, log_std = self.networks.actor_apply(s.actor_params, obs)
             policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
             random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
-            n_scripted = round(c.scripted_fraction * mean.shape[0])
-            if n_scripted:  # (its key is folded out of key_random: runs without stay bit-identical)
-                keys = jax.random.split(jax.random.fold_in(key_random, 1), mean.shape[0])
-                scripted = jax.vmap(self.env.scripted_action)(s.env_state, keys)
-                use = (jnp.arange(mean.shape[0]) < n_scripted)[:, None]
-                random_action = jnp.where(use, scripted.astype(random_action.dtype), random_action)
-            explore = s.buffer.size < c.learning_starts
+            n = mean.shape[0]
+            explore = jnp.broadcast_to(s.buffer.size < c.learning_starts, (n,))
             hook_explore = self._hook("explore")(s.extra)
             if hook_explore is not None:
-                explore = explore | hook_explore[:, None]
-            action = jnp.where(explore, random_action, policy_action)
+                explore = explore | hook_explore
+            scripted_now = jnp.zeros((n,), bool)
+            n_scripted = round(c.scripted_fraction * n)
+            if n_scripted:  # (its key is folded out of key_random: runs without stay bit-identical)
+                keys = jax.random.split(jax.random.fold_in(key_random, 1), n)
+                scripted = jax.vmap(self.env.scripted_action)(s.env_state, keys)
+                use = jnp.arange(n) < n_scripted
+                random_action = jnp.where(use[:, None], scripted.astype(random_action.dtype), random_action)
+                scripted_now = explore & use
+            action = jnp.where(explore[:, None], random_action, policy_action)
         with jax.named_scope("env_step"):
             nxt = self._vstep(s.env_state, action)
 
@@ -683,10 +689,13 @@ class Trainer:
             # Episode bookkeeping; envs with non-finite transitions are reset and not counted.
             returns = s.episode_return + nxt.reward
             finished = done & valid
+            # An episode that ends on a scripted action is not the policy's: it stays out of the
+            # success window and the hook's counts (LR strategy, curriculum advancement).
+            counted = finished & ~scripted_now
             success = nxt.metrics["success"] if self.has_success else zeros.astype(jnp.float32)
             success = (success > 0).astype(jnp.float32)
-            window = s.window.push(finished, success, returns)
-            extra, nxt, restart = self.hook.update(s.extra, nxt, finished, nxt.metrics, window)
+            window = s.window.push(counted, success, returns)
+            extra, nxt, restart = self.hook.update(s.extra, nxt, counted, nxt.metrics, window)
             window = jax.tree.map(
                 lambda e, w: jnp.where(restart, e, w), EpisodeWindow.empty(c.success_window), window
             )
