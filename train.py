@@ -248,7 +248,10 @@ def main(argv=None) -> int:
     else:
         name = "pendulum" if args.env == "pendulum" else args.task
         run_dir = Path(args.run_dir or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")
-        sac = _sac_config(args, args.env, device)
+        try:
+            sac = _sac_config(args, args.env, device)
+        except ValueError as e:  # a flag value SACConfig refuses: its message, no traceback
+            raise SystemExit(f"train.py: {e}") from None
     if devices is None:
         devices = _default_devices(sac)
     env, hook, env_desc = _build_env(args, sac)

@@ -71,6 +71,8 @@ def test_scripted_explore_flag_needs_the_installation_env():
     assert train_script._sac_config(args, "installation", "cpu").scripted_fraction == 0.5
     assert train_script._sac_config(train_script._parser().parse_args([]), "installation",
                                     "cpu").scripted_fraction == 0.0
+    with pytest.raises(SystemExit, match="scripted_fraction must be in"):
+        train_script.main(["--scripted-explore", "1.5", "--steps", "400"])
 
 
 def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
