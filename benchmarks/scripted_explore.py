@@ -67,7 +67,8 @@ def plot(out: Path, fractions, seeds) -> Path:
             path = run_dir(out, fraction, seed) / "metrics.csv"
             if path.is_file():
                 cols = report.read_csv(path)
-                ax.plot(cols["step"], cols["training/success_rate"], label=f"seed {seed}")
+                ax.plot(cols["step"], cols["training/success_rate"], color=f"C{seed % 10}",
+                        label=f"seed {seed}")
         ax.set_title("uniform random phase (thesis)" if fraction == 0 else
                      f"scripted exploration, {fraction:g} of the envs")
         ax.set_xlabel("env steps")
