@@ -40,12 +40,13 @@ def cpu_flags(jaxlib_version: tuple[int, ...] | None = None) -> tuple[str, ...]:
     return tuple(flags)
 
 
-def set_cpu_flags(environ=None) -> str:
-    """Append :func:`cpu_flags` to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``), each
-    once; returns the new value. Call it before the first JAX computation."""
+def set_cpu_flags(environ=None, extra: tuple[str, ...] = ()) -> str:
+    """Append :func:`cpu_flags` and ``extra`` flags to ``XLA_FLAGS`` in ``environ`` (default
+    ``os.environ``), each once (a flag already named there keeps its value); returns the new
+    value. Call it before the first JAX computation."""
     env = os.environ if environ is None else environ
     value = env.get("XLA_FLAGS", "")
-    for flag in cpu_flags():
+    for flag in cpu_flags() + tuple(extra):
         name = flag.split("=")[0]
         if name not in value:
             value = (value + " " + flag).strip()

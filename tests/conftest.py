@@ -11,10 +11,6 @@ two reach-learning tests took 33 s and 15 s instead of 28 s and 12 s. Subprocess
 start inherit the flag through ``XLA_FLAGS``.
 """
 
-import os
-
 from mjxassembly.xla_flags import set_cpu_flags  # never imports JAX
 
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
-set_cpu_flags()
+set_cpu_flags(extra=("--xla_backend_optimization_level=0",))

@@ -18,3 +18,9 @@ def test_set_cpu_flags_keeps_a_user_setting_and_adds_each_flag_once():
     assert first.count("xla_cpu_multi_thread_eigen") == 1
     assert set_cpu_flags(env) == first
     assert set_cpu_flags({}).split() == list(cpu_flags())
+    # extra flags (tests/conftest.py's opt level) follow the same rule
+    extra = ("--xla_backend_optimization_level=0",)
+    assert set_cpu_flags({}, extra).split() == list(cpu_flags()) + list(extra)
+    kept = {"XLA_FLAGS": "--xla_backend_optimization_level=2"}
+    assert set_cpu_flags(kept, extra).count("xla_backend_optimization_level") == 1
+    assert "--xla_backend_optimization_level=2" in kept["XLA_FLAGS"]

@@ -645,12 +645,17 @@ class Trainer:
                 explore = explore | hook_explore
             scripted_now = jnp.zeros((n,), bool)
             n_scripted = round(c.scripted_fraction * n)
-            if n_scripted:  # (its key is folded out of key_random: runs without stay bit-identical)
-                keys = jax.random.split(jax.random.fold_in(key_random, 1), n)
-                scripted = jax.vmap(self.env.scripted_action)(s.env_state, keys)
+            if n_scripted:
                 use = jnp.arange(n) < n_scripted
-                random_action = jnp.where(use[:, None], scripted.astype(random_action.dtype), random_action)
                 scripted_now = explore & use
+
+                def script(uniform):  # its key is folded out of key_random: runs without stay bit-identical
+                    keys = jax.random.split(jax.random.fold_in(key_random, 1), n)
+                    scripted = jax.vmap(self.env.scripted_action)(s.env_state, keys)
+                    return jnp.where(use[:, None], scripted.astype(uniform.dtype), uniform)
+
+                # only while some scripted env explores (the random phase), not every epoch after
+                random_action = jax.lax.cond(jnp.any(scripted_now), script, lambda u: u, random_action)
             action = jnp.where(explore[:, None], random_action, policy_action)
         with jax.named_scope("env_step"):
             nxt = self._vstep(s.env_state, action)
