@@ -181,9 +181,18 @@ class InstallationConfig:
     scripted_clearance: float = 0.02
     """Height (m) above a side-facing connector that :meth:`InstallationEnv.scripted_action`
     aims at (times ``1 - max(n_z, 0)`` of the connector's axis n: 0 for a top face). The
-    default is the suction cup's radius. Measured with noise 0.3 at full speed (16 envs, 300
+    default is the suction cup's radius. Measured with noise 0.3 at full speed, no turn (16 envs, 300
     steps): Task 1 stage 1 83 % of 332 episodes succeed, the fixed setting of Sec. 4.1 80 %,
     stage 8 39 %; aiming at the connector itself, 2 %, 38 % and 34 % (the cup hits the sill)."""
+    scripted_turn: float = 0.35
+    """Orientation error (rad) above which :meth:`InstallationEnv.scripted_action`'s angular
+    part turns the tool at full angular speed back to its hardware's nominal approach
+    orientation (cup axis into the approached face, as a start without rotation has,
+    :meth:`InstallationEnv._tool_pose`); a smaller error turns proportionally slower. 0: no
+    turn (the angular part is the noise only). Measured with noise 0.3 (16 envs, 300 steps, one
+    draw of each Task 1 stage's starts): stage 5 56 % -> 81 % of its episodes succeed, stage 8
+    (Ry up to 50 deg, Rz +-60 deg) 39 % -> 61 %, stage 1 (no rotation) 83 % -> 85 %; 0.2 and
+    0.6 rad gave the same within a few points; fewer collisions, a few more IK failures."""
     scripted_noise: float = 0.3
     """Standard deviation of the Gaussian noise :meth:`InstallationEnv.scripted_action` adds to
     each of its six action entries (before clipping to [-1, 1])."""
@@ -289,6 +298,8 @@ class InstallationConfig:
             raise ValueError(f"InstallationConfig.scripted_speed must be in (0, 1], got {self.scripted_speed!r}")
         if not (isinstance(self.scripted_clearance, (int, float)) and 0 <= self.scripted_clearance < 0.2):
             raise ValueError(f"InstallationConfig.scripted_clearance must be in [0, 0.2) m, got {self.scripted_clearance!r}")
+        if not (isinstance(self.scripted_turn, (int, float)) and 0 <= self.scripted_turn <= math.pi):
+            raise ValueError(f"InstallationConfig.scripted_turn must be in [0, pi] rad, got {self.scripted_turn!r}")
         if not (isinstance(self.scripted_noise, (int, float)) and math.isfinite(self.scripted_noise)
                 and self.scripted_noise >= 0):
             raise ValueError(f"InstallationConfig.scripted_noise must be >= 0, got {self.scripted_noise!r}")
@@ -1376,7 +1387,8 @@ class InstallationEnv(Env):
         The linear part points from the tool centre at the nearest connector (Eq. 3-9's, whatever
         ``config.shaping_target``), raised by ``config.scripted_clearance`` where the connector
         faces sideways, at ``config.scripted_speed`` of the speed limit, slowing inside 50 mm
-        (see the field); the angular part is zero. Gaussian noise of
+        (see the field); the angular part turns the tool back to the nominal approach
+        orientation of its hardware (``config.scripted_turn``; zero if that is 0). Gaussian noise of
         ``config.scripted_noise`` is added to all six entries and the result clipped to
         [-1, 1]. Not the thesis (its SAC explores with uniform random actions); uniform actions
         hardly move the tool and reach no connector (RESULTS.md), and this puts successful
@@ -1404,7 +1416,18 @@ class InstallationEnv(Env):
         d = jnp.linalg.norm(v)
         speed = cfg.scripted_speed * jnp.clip(d / 0.05, 0.25, 1.0)
         lin = speed * v / jnp.maximum(d, 1e-9)
-        action = jnp.concatenate([lin, jnp.zeros(3, lin.dtype)])
+        ang = jnp.zeros(3, lin.dtype)
+        if cfg.scripted_turn > 0:
+            hw = state.task.episode.hardware
+            hw_pos, hw_rot = self._hardware_pose(hw, 0.0)  # the orientation does not depend on Z
+            _, nominal = self._tool_pose(hw, hw_pos, hw_rot, jnp.zeros(3), jnp.zeros(3))
+            r_tool = data.site_xmat[self._geo.tool_site]
+            err = spatial.orientation_error(nominal, r_tool)  # world axes
+            if cfg.frame == "tool":
+                err = r_tool.T @ err
+            e = jnp.linalg.norm(err)
+            ang = err / jnp.maximum(e, cfg.scripted_turn)
+        action = jnp.concatenate([lin, ang])
         noise = cfg.scripted_noise if noise is None else noise
         action = action + noise * jax.random.normal(key, (6,), lin.dtype)
         return jnp.clip(action, -1.0, 1.0)
