@@ -140,3 +140,17 @@ def test_final_stage_vector_is_the_last_row_of_the_compiled_tables():
     assert not np.array_equal(vec, np.asarray(tables.vectors[0, 0]))  # stage 8 differs from 1
     with pytest.raises(ValueError, match="top tasks"):
         curriculum_task1.final_stage_vector(cgrls.load("task2"))
+
+
+def test_scripted_success_table_and_its_argument_errors():
+    scripted_success = load("benchmarks/scripted_success.py")
+    rows = [{"stage": "1", "hardware": "ramp", "turn": 0.0, "episodes": 332, "success_share": 0.831},
+            {"stage": "1", "hardware": "ramp", "turn": 0.35, "episodes": 330, "success_share": 0.85},
+            {"stage": "8", "hardware": "ramp", "turn": 0.35, "episodes": 90, "success_share": 0.611}]
+    lines = scripted_success.table(rows, [0.0, 0.35]).splitlines()
+    assert lines[0] == "| stage | hardware | turn 0 rad | turn 0.35 rad |"
+    assert lines[2] == "| 1 | ramp | 83% of 332 | 85% of 330 |"
+    assert lines[3] == "| 8 | ramp | - | 61% of 90 |"  # a setting without the row
+    for argv in (["--turns", "4"], ["--envs", "0"]):
+        with pytest.raises(SystemExit):
+            scripted_success.main(argv)
