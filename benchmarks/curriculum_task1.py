@@ -69,8 +69,7 @@ def run(mode: str, args, t_script: float) -> dict:
     gpu = jax.default_backend() == "gpu"
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
-        buffer_size=args.buffer_size, network=args.network,
-            scripted_fraction=args.scripted_explore)
+        buffer_size=args.buffer_size, network=args.network, scripted_fraction=args.scripted_explore)
     num_envs = config.num_envs
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
                                              shaping_target=args.shaping_target,

@@ -46,7 +46,7 @@ def run(reward: str, args) -> dict:
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size, reports=50, network=args.network,
-            scripted_fraction=args.scripted_explore)
+        scripted_fraction=args.scripted_explore)
     out = Path(args.out)
     csv = out / f"{reward}.csv"
     if csv.exists():
