@@ -514,39 +514,45 @@ def test_scripted_action_reaches_the_nearest_connector(env, fns, ramp):
 
 def test_scripted_action_turns_the_tool_back_to_its_nominal_orientation(env, fns):
     # A start 100 mm out from the ramp, rotated by Ry 0.5, Rz -0.6 rad (about 44 deg from the
-    # nominal orientation, the one a start without rotation has): without noise the scripted action's angular part
-    # turns the tool back at full speed (config.scripted_turn = 0.35 rad < the error), i.e. it
-    # commands max_angular_speed x dt = 0.8 x 0.032 = 0.0256 rad a control step; with
-    # scripted_turn 0 it is zero and the linear part the same.
+    # nominal orientation, the one a start without rotation has). Without noise the scripted
+    # action's angular part turns the tool back at full speed (config.scripted_turn = 0.35 rad
+    # < the error): it commands max_angular_speed x dt = 0.8 x 0.032 = 0.0256 rad a control
+    # step. The control, scripted_turn = 0 from the same start, has a zero angular part and the
+    # same linear one; its tool still drifts a little (measured 0.020 rad in 5 steps, the arm
+    # settling), so the turn is measured against it.
     reset, step = fns
-    act = jax.jit(jax.vmap(lambda s, k: env.scripted_action(s, k, noise=0.0)))
+    still = InstallationEnv(dataclasses.replace(env.config, scripted_turn=0.0))
     nominal = np.asarray(reset(_keys(4), _curricula(ramp={"tool_x": 0.1})).data.site_xmat[:, env._geo.tool_site])
-    state = reset(_keys(4), _curricula(ramp={"tool_x": 0.1, "tool_ry": 0.5, "tool_rz": -0.6}))
-    assert np.all(np.asarray(state.task.episode.rejections) == 0)
+    start = reset(_keys(4), _curricula(ramp={"tool_x": 0.1, "tool_ry": 0.5, "tool_rz": -0.6}))
+    assert np.all(np.asarray(start.task.episode.rejections) == 0)
 
     def error(s):  # geodesic angle to the nominal orientation [B]
         r = np.asarray(s.data.site_xmat[:, env._geo.tool_site])
         cos = (np.trace(nominal @ np.swapaxes(r, 1, 2), axis1=1, axis2=2) - 1) / 2
         return np.arccos(np.clip(cos, -1.0, 1.0))
 
-    errors = [error(state)]
-    assert np.all(errors[0] > 0.6), errors[0]
-    a = np.asarray(act(state, _keys(0)))
+    def rollout(e):  # errors after 0..5 steps [6, B], and the first action
+        act = jax.jit(jax.vmap(lambda s, k: e.scripted_action(s, k, noise=0.0)))
+        state, errors, first = start, [error(start)], np.asarray(act(start, _keys(0)))
+        for t in range(5):
+            state = step(state, act(state, _keys(t)))
+            assert np.all(np.asarray(state.done) == 0)
+            errors.append(error(state))
+        return np.array(errors), first
+
+    turned, a = rollout(env)
+    drift, a0 = rollout(still)
+    assert np.all(turned[0] > 0.6), turned[0]
     np.testing.assert_allclose(np.linalg.norm(a[:, 3:], axis=1), 1.0, rtol=1e-5)  # full speed
-    for t in range(5):
-        state = step(state, act(state, _keys(t)))
-        assert np.all(np.asarray(state.done) == 0)
-        errors.append(error(state))
-    per_step = -np.diff(np.array(errors), axis=0)  # [5, B]
-    commanded = env.config.max_angular_speed * env.dt
-    # the servos lag the integrated command in the first step and catch up after (measured
-    # 0.022, 0.033, 0.035, ... rad): every step turns towards the nominal, by about the command
-    assert np.all((per_step > 0.5 * commanded) & (per_step < 1.6 * commanded)), per_step
-    np.testing.assert_allclose(errors[0] - errors[-1], 5 * commanded, rtol=0.3)
-    still = InstallationEnv(dataclasses.replace(env.config, scripted_turn=0.0))
-    a0 = np.asarray(jax.jit(jax.vmap(lambda s, k: still.scripted_action(s, k, noise=0.0)))(state, _keys(0)))
     assert np.all(a0[:, 3:] == 0.0)
-    np.testing.assert_allclose(a0[:, :3], np.asarray(act(state, _keys(0)))[:, :3], atol=1e-6)
+    np.testing.assert_allclose(a0[:, :3], a[:, :3], atol=1e-6)
+    commanded = env.config.max_angular_speed * env.dt
+    # per step, beyond the control's drift: the servos lag the command in the first step and
+    # catch up after (measured 0.018, 0.028, 0.030, 0.030, 0.030 rad)
+    per_step = -np.diff(turned - drift, axis=0)  # [5, B]
+    assert np.all((per_step > 0.6 * commanded) & (per_step < 1.3 * commanded)), per_step
+    np.testing.assert_allclose((turned - drift)[0] - (turned - drift)[-1], 5 * commanded, rtol=0.15)
+    assert np.all(np.abs(drift[0] - drift[-1]) < 0.25 * (turned[0] - turned[-1]))
 
 
 # ---------------------------------------------------------------------------------------------
