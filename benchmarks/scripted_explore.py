@@ -25,6 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import sac_run  # noqa: E402  (imports no JAX at module level)
+
 
 def run_dir(out: Path, fraction: float, seed: int) -> Path:
     return out / f"f{fraction:g}_s{seed}"
@@ -105,11 +107,9 @@ def main(argv=None) -> int:
     runs = [r for f in args.fractions for s in args.seeds if (r := summary(out, f, s)) is not None]
     if not runs:
         p.error(f"no runs under {out}")
-    import jax
-
     (out / "scripted_explore.json").write_text(json.dumps(
         {"benchmark": "scripted_explore", "date": time.strftime("%Y-%m-%d"),
-         "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}", "runs": runs},
+         "device": sac_run.device_name(), "runs": runs},
         indent=2))
     for r in runs:
         ev = "-" if r["eval_success_rate"] is None else f"{r['eval_success_rate']:.2f}"

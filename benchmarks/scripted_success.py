@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mjxassembly.xla_flags import set_cpu_flags  # noqa: E402  (never imports JAX)
 
 set_cpu_flags()
+
+import sac_run  # noqa: E402  (imports no JAX at module level)
 
 
 def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | None, seed: int) -> list[dict]:
@@ -52,7 +55,6 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
             return s, (s.done, s.metrics["success"], s.metrics["failure_cause"])
         return jax.lax.scan(body, state, keys)[1]
 
-    causes = [task.FailureCause(c).name.lower() for c in range(len(task.FailureCause))]
     rows = []
     for st, stage in enumerate(cur.stages):
         for t, top in enumerate(cur.top_tasks):
@@ -64,12 +66,12 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
             done, success, cause = map(np.asarray, rollout(state, jax.random.split(jax.random.PRNGKey(seed + 1), steps)))
             ended = done > 0
             n = int(ended.sum())
-            counts = np.bincount(cause[ended].astype(int), minlength=len(causes))
+            counts = np.bincount(cause[ended].astype(int), minlength=max(task.FAILURE_NAMES) + 1)
             rows.append({
                 "stage": stage.name, "hardware": top.hardware, "turn": turn, "episodes": n,
                 "successes": int(success[ended].sum()),
                 "success_share": float(success[ended].sum() / max(n, 1)),
-                "ended": {name: int(counts[c]) for c, name in enumerate(causes) if c and counts[c]},
+                "ended": {name: int(counts[c]) for c, name in task.FAILURE_NAMES.items() if counts[c]},
                 "seconds": round(time.perf_counter() - t0, 1),
             })
             r = rows[-1]
@@ -105,18 +107,15 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.envs < 1 or args.steps < 1:
         p.error("--envs and --steps must be positive")
-    if any(not 0.0 <= t <= 3.15 for t in args.turns):
+    if any(not 0.0 <= t <= math.pi for t in args.turns):
         p.error(f"--turns must lie in [0, pi], got {args.turns}")
-    import jax
-
     rows = [r for turn in args.turns for r in measure(args.task, turn, args.envs, args.steps, args.engine, args.seed)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{args.task}.json"
     path.write_text(json.dumps({
         "benchmark": "scripted_success", "date": time.strftime("%Y-%m-%d"), "task": args.task,
-        "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
-        "envs": args.envs, "steps": args.steps, "seed": args.seed, "rows": rows}, indent=2))
+        "device": sac_run.device_name(), "envs": args.envs, "steps": args.steps, "seed": args.seed, "rows": rows}, indent=2))
     print(table(rows, args.turns))
     print(f"wrote {path}")
     return 0
