@@ -16,7 +16,8 @@ import pytest
 
 from mjxassembly import kinematics
 from mjxassembly.envs import installation_task as task
-from mjxassembly.envs.installation import STEP_SCOPES, InstallationConfig, InstallationEnv, make_gymnasium_env
+from mjxassembly.envs.installation import (
+    IK_ARM_SHIFT, STEP_SCOPES, InstallationConfig, InstallationEnv, make_gymnasium_env, split_ik_failure)
 from mjxassembly.envs.installation_task import FailureCause
 
 B = 4
@@ -397,6 +398,53 @@ def test_no_ik_at_a_singular_configuration(env, fns):
     (nxt,) = _run(step, state, np.zeros(6), 1)
     np.testing.assert_array_equal(np.asarray(nxt.metrics["failure_cause"]), FailureCause.NO_IK)
     np.testing.assert_array_equal(np.asarray(nxt.done), 1)
+    # metrics["ik_failure"] says which arm failed and why: UR5e-1 singular, UR5e-2's LIN fine
+    for value in np.asarray(nxt.metrics["ik_failure"]):
+        ur1, ur2 = split_ik_failure(value)
+        assert kinematics.IKFailure.SINGULAR in ur1 and ur2 == kinematics.IKFailure.NONE, (ur1, ur2)
+    # ... and is 0 on transitions that do not end in NO_IK (the same starts, left as reset)
+    (ok,) = _run(step, reset(_keys(), _curricula(hinge_track={})), np.zeros(6), 1)
+    assert np.all(np.asarray(ok.metrics["failure_cause"]) != FailureCause.NO_IK)
+    np.testing.assert_array_equal(np.asarray(ok.metrics["ik_failure"]), 0)
+    assert split_ik_failure(1 + IK_ARM_SHIFT * 6) == (
+        kinematics.IKFailure.SINGULAR, kinematics.IKFailure.JOINT_LIMIT | kinematics.IKFailure.OUT_OF_REACH)
+
+
+def _sigma_min(chain, q):
+    return float(np.linalg.svd(np.asarray(kinematics.fk_jacobian(chain, jnp.asarray(q))[2]),
+                               compute_uv=False)[-1])
+
+
+def test_starts_keep_clear_of_singularities(env, fns):
+    # Every start reset hands out, here from Task 1's last stage (rotated tool, where UR5e-1
+    # starts near its wrist singularity most often), has both arms' sigma_min >= the bound.
+    from mjxassembly import curriculum as cgrls
+
+    reset, _ = fns
+    tables = cgrls.compile_tables(cgrls.load("task1"), cgrls.CurriculumConfig(spare_stages=0))
+    vec = jnp.tile(jnp.asarray(tables.vectors[-1, 0]), (B, 1))
+    bound = env.config.start_singular_value
+    for seed in range(4):
+        q = np.asarray(reset(_keys(seed), vec).task.episode.q_cmd)
+        for b in range(B):
+            assert _sigma_min(env.chain1, q[b, :6]) >= bound and _sigma_min(env.chain2, q[b, 6:]) >= bound
+    # The check itself: a start turned towards the wrist singularity (wrist_2 -> 0) is
+    # rejected once sigma_min drops under the bound, also above the step's own 0.01.
+    q0 = q[0].copy()
+    clear = jax.jit(env._clear_at_rest)
+    assert bool(clear(jnp.asarray(q0.reshape(2, 6))))
+    lo, hi = 0.0, float(q0[4])  # bisect wrist_2 for sigma_min = 0.02
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _sigma_min(env.chain1, np.r_[q0[:4], mid, q0[5]]) < 0.02 else (lo, mid)
+    near = q0.copy()
+    near[4] = hi
+    assert 0.015 < _sigma_min(env.chain1, near[:6]) < bound
+    assert not bool(clear(jnp.asarray(near.reshape(2, 6))))
+    loose = InstallationEnv(InstallationConfig(engine="c", start_singular_value=0.01))
+    assert bool(jax.jit(loose._clear_at_rest)(jnp.asarray(near.reshape(2, 6))))
+    candle = np.array([0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0])
+    assert not bool(loose._clear_at_rest(jnp.asarray(np.stack([candle, q0[6:]]))))
 
 
 def test_timeout_truncates_at_100_steps(env, fns):

@@ -265,6 +265,15 @@ class InstallationConfig:
     """Reset IK position tolerance (m)."""
     ik_rotation_tolerance: float = 1e-2
     """Reset IK orientation tolerance (rad)."""
+    start_singular_value: float = 0.03
+    """Smallest singular value of each arm's Jacobian a start may have (at least the step's
+    ``IKConfig.min_singular_value``, 0.01, below which a step ends the episode in
+    ``NO_IK``); starts nearer a singularity are rejected like colliding ones. Before this
+    check, 2 of 96 Task 1 stage-5 and stage-8 episodes with UR5e-1 held still ended in
+    ``NO_IK`` at their first step (UR5e-1 singular at its start, never UR5e-2). With the
+    scripted approach in stage 8 (32 envs, 300 steps), every start under 0.01 failed so at
+    step 0, and 10 of 15 starts in [0.01, 0.03) failed within 12 steps, against 8 of 145 at
+    0.03 and above."""
     table_height: float = 0.0
     """z of the table/clamp plane (m); the lower bound of the reach box of Eq. (3-5)."""
     side_cup_margin: float = 0.005
@@ -290,7 +299,7 @@ class InstallationConfig:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
         for name in ("max_linear_speed", "max_angular_speed", "max_joint_speed", "success_distance",
                      "crash_speed", "ur2_speed", "ik_position_tolerance", "ik_rotation_tolerance",
-                     "relative_scale", "side_cup_margin"):
+                     "relative_scale", "side_cup_margin", "start_singular_value"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
@@ -444,9 +453,21 @@ COLLISION_PAIRS = (("ur1", "ur2"), ("ur1", "hardware"), ("ur1", "world"), ("cup"
 UR5e-2 with the screwdriver, ``world``: the frame, sill, table and the rest of the cell). The cup
 touching the hardware is a cup crash only above ``crash_speed``."""
 
+IK_ARM_SHIFT = 32
+"""``metrics["ik_failure"] = code1 + IK_ARM_SHIFT * code2``: the velocity-IK
+:class:`~mjxassembly.kinematics.IKFailure` codes (bits below 32) of both arms, packed."""
+
+
+def split_ik_failure(value) -> tuple[kinematics.IKFailure, kinematics.IKFailure]:
+    """``(UR5e-1, UR5e-2)`` :class:`~mjxassembly.kinematics.IKFailure` flags of one
+    ``metrics["ik_failure"]`` value (0, 0 for a transition that did not end in ``NO_IK``)."""
+    v = int(value)
+    return kinematics.IKFailure(v % IK_ARM_SHIFT), kinematics.IKFailure(v // IK_ARM_SHIFT)
+
+
 METRIC_NAMES = (
     ("success", "failure_cause", "episode_length", "episode_return", "hardware", "diverged",
-     "reset_rejections", "reset_reused", "reset_failed", "collision_pairs")
+     "reset_rejections", "reset_reused", "reset_failed", "collision_pairs", "ik_failure")
     + tuple(f"done_{h}" for h in HARDWARE)
     + tuple(f"success_{h}" for h in HARDWARE)
 )
@@ -718,6 +739,8 @@ class InstallationEnv(Env):
                               cfg.side_cup_margin)
         self.dt = cfg.substeps * float(mj_model.opt.timestep)
         self._ik_step = kinematics.IKConfig(max_joint_speed=cfg.max_joint_speed, dt=self.dt)
+        self._ik_start = dataclasses.replace(self._ik_step, min_singular_value=max(
+            cfg.start_singular_value, self._ik_step.min_singular_value))
         self._ik_solve = kinematics.SolveConfig(
             max_iters=cfg.ik_iterations, pos_tol=cfg.ik_position_tolerance, rot_tol=cfg.ik_rotation_tolerance
         )
@@ -915,7 +938,7 @@ class InstallationEnv(Env):
                         jnp.asarray(geo.shift_axis, jnp.float32)[hw])
         bounds = jnp.asarray(geo.shift_range, jnp.float32)[hw]
         placed = (shift >= bounds[0] - 1e-5) & (shift <= bounds[1] + 1e-5)
-        valid = jnp.all(ik_ok) & ~contact & ~data.diverged & placed
+        valid = jnp.all(ik_ok) & self._clear_at_rest(draw.q[:2]) & ~contact & ~data.diverged & placed
         episode = Episode(
             hardware=draw.hardware,
             target_screw=draw.target_screw,
@@ -929,6 +952,15 @@ class InstallationEnv(Env):
             rejections=jnp.zeros(()),
         )
         return Start(data=data, episode=episode), valid
+
+    def _clear_at_rest(self, q):
+        """Whether both arms at ``q`` [2, 6] (UR5e-1, UR5e-2) pass the step's velocity-IK
+        criteria with zero twist and ``start_singular_value`` as the singular-value bound:
+        inside their joint limits and reach, and clear of singularities, so the first step
+        can succeed."""
+        _, ok, _ = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_start))(
+            self._chains_step, q, jnp.zeros((2, 6), q.dtype))
+        return jnp.all(ok)
 
     def _candidate(self, key, curriculum):
         """One draw of the initial state with its whole IK (``ik_iterations``):
@@ -1232,7 +1264,10 @@ class InstallationEnv(Env):
           behind the new episode's start and ``reset_reused`` 1 if it reuses the previous start
           (both only when ``done``); ``reset_failed`` 0 (see :meth:`reset`);
           ``collision_pairs`` on a transition that ends in a collision, the pairs of
-          :data:`COLLISION_PAIRS` in contact as bits (bit k: pair k), else 0.
+          :data:`COLLISION_PAIRS` in contact as bits (bit k: pair k), else 0; ``ik_failure`` on
+          a transition that ends in ``NO_IK``, ``code1 + IK_ARM_SHIFT * code2`` with the
+          :class:`~mjxassembly.kinematics.IKFailure` codes of UR5e-1 (policy) and UR5e-2
+          (scripted LIN), else 0 (:func:`split_ik_failure` decodes it).
         """
         cfg, geo = self.config, self._geo
         key_next, key_obs, key_cand = jax.random.split(state.info["rng"], 3)
@@ -1256,9 +1291,10 @@ class InstallationEnv(Env):
             target2 = ep.ur2_start + progress * (ep.ur2_goal - ep.ur2_start)
             pos2, rot2 = kinematics.fk(self.chain2, q2)
             twist2 = jnp.concatenate([target2 - pos2, spatial.orientation_error(ep.ur2_rot, rot2)]) / self.dt
-            qdot, ok, _ = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
+            qdot, ok, ik_info = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
                 self._chains_step, ep.q_cmd.reshape(2, 6), jnp.stack([twist1, twist2]))
             ok1, ok2 = ok[0], ok[1]
+            ik_code = ik_info.code.astype(jnp.int32)
             q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
             q1_new = q_cmd[:6]
         with jax.named_scope("draw_ik"):
@@ -1340,6 +1376,8 @@ class InstallationEnv(Env):
             "collision_pairs": f32(jnp.where(
                 done & (cause == FailureCause.COLLISION),
                 jnp.sum(touching * (2 ** jnp.arange(len(COLLISION_PAIRS)))), 0)),
+            "ik_failure": f32(jnp.where(done & (cause == FailureCause.NO_IK),
+                                        ik_code[0] + IK_ARM_SHIFT * ik_code[1], 0)),
         }
         for k, h in enumerate(HARDWARE):
             metrics[f"done_{h}"] = f32(hw_onehot[k])
