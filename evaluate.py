@@ -1,6 +1,7 @@
 """Evaluate a trained policy of a ``train.py`` run dir: success per hardware, with end causes
 and, for collisions, what touched what (UR5e-1 ``ur1`` / its ``cup`` against ``ur2``, the
-``hardware`` or the ``world``: frame, sill, table).
+``hardware`` or the ``world``: frame, sill, table) and, for IK failures, which arm had none
+(``ur1``: the policy's UR5e-1, ``ur2``: UR5e-2's scripted move).
 
     python evaluate.py runs/task2-20261214-1200                   # final stage, 256 episodes each
     python evaluate.py runs/task1-20261213-2210 --stage current   # the stage the run was in
@@ -63,6 +64,8 @@ def format_result(result: dict) -> str:
         ends = ", ".join(f"{c} {v:.1%}" for c, v in h["causes"].items()) or "-"
         if h.get("collisions"):
             ends += " (" + ", ".join(f"{p} {v:.1%}" for p, v in h["collisions"].items()) + ")"
+        if h.get("ik_failures"):
+            ends += " [no IK: " + ", ".join(f"{a} {v:.1%}" for a, v in h["ik_failures"].items()) + "]"
         if h.get("invalid_starts"):
             ends += f"; {h['invalid_starts']} resets without a valid start left out"
         if h.get("collision_distance_mm"):

@@ -198,7 +198,8 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
     Returns:
         ``{"run_dir", "step", "stage", "deterministic", "episodes", "hardware": {name:
         {"episodes", "invalid_starts", "success_rate", "success_ci95", "causes": {cause: share},
-        "collisions": {"<group>-<group>": share of episodes that collided so}, "mean_length",
+        "collisions": {"<group>-<group>": share of episodes that collided so}, "ik_failures":
+        {"ur1" | "ur2": share of episodes that ended without IK for that arm}, "mean_length",
         "mean_return", "collision_distance_mm"}}}`` (Pendulum: ``"return"`` instead of
         ``"hardware"``). ``invalid_starts``: resets that found no valid start in
         ``reset_rounds x reset_candidates`` draws (left out of every other entry, whose
@@ -220,7 +221,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         out["return"] = {"mean": float(np.mean(res["return"])), "std": float(np.std(res["return"]))}
         return out
 
-    from mjxassembly.envs.installation import COLLISION_PAIRS
+    from mjxassembly.envs.installation import COLLISION_PAIRS, IK_ARM_SHIFT
     from mjxassembly.envs.installation_task import FAILURE_NAMES, FailureCause
 
     index = resolve_stage(run, stage)
@@ -242,6 +243,9 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         causes = np.bincount(res["cause"][~res["success"]], minlength=max(FAILURE_NAMES) + 1)
         pairs = {f"{a}-{b}": float(np.mean(res["collision_pairs"] >> bit & 1))
                  for bit, (a, b) in enumerate(COLLISION_PAIRS)}
+        # both arms can fail in one step, so the shares can add up to more than causes' no_ik
+        ik_arms = {"ur1": float(np.mean(res["ik_failure"] % IK_ARM_SHIFT > 0)),
+                   "ur2": float(np.mean(res["ik_failure"] // IK_ARM_SHIFT > 0))}
         out["hardware"][name] = {
             "episodes": n,
             "invalid_starts": int((~valid).sum()),
@@ -249,6 +253,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             "success_ci95": wilson_interval(wins, n),
             "causes": {FAILURE_NAMES[c]: int(causes[c]) / n for c in FAILURE_NAMES if causes[c]},
             "collisions": {pair: share for pair, share in pairs.items() if share},
+            "ik_failures": {arm: share for arm, share in ik_arms.items() if share},
             "mean_length": float(res["length"].mean()),
             "mean_return": float(res["return"].mean()),
             "collision_distance_mm": _quartiles_mm(
@@ -284,7 +289,8 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     """Jitted ``fn(actor_params, key, vector, still) -> outcome``: the first episode of
     ``num_envs`` envs started from the curriculum ``vector [144]`` (``has_cause``; ignored
     without): success, end cause, the contact pairs of a collision (bits of
-    `installation.COLLISION_PAIRS`), length and return per env, and (``has_cause``) the tool's
+    `installation.COLLISION_PAIRS`), the arms' IK failure codes of an episode that ended in
+    ``NO_IK`` (``metrics["ik_failure"]``), length and return per env, and (``has_cause``) the tool's
     distance to the nearest connector at the start and in the state the episode's last
     transition started from (``start_distance``, ``end_distance``; the state it ended in is
     replaced by the auto-reset), and whether the reset found no valid start
@@ -309,7 +315,7 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
         start_distance = distance(state)
 
         def step(carry, k):
-            state, alive, ret, steps, success, cause, pairs, end_distance = carry
+            state, alive, ret, steps, success, cause, pairs, ik, end_distance = carry
             action = policy(actor_params, state.obs, None if deterministic else k)
             action = jnp.where(still, 0.0, action)
             before = distance(state)
@@ -321,16 +327,17 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
                 success = jnp.where(ended, state.metrics["success"] > 0, success)
                 cause = jnp.where(ended, state.metrics["failure_cause"].astype(jnp.int32), cause)
                 pairs = jnp.where(ended, state.metrics["collision_pairs"].astype(jnp.int32), pairs)
+                ik = jnp.where(ended, state.metrics["ik_failure"].astype(jnp.int32), ik)
             end_distance = jnp.where(alive > 0, before, end_distance)
             alive = alive * (1.0 - (state.done > 0))
-            return (state, alive, ret, steps, success, cause, pairs, end_distance), None
+            return (state, alive, ret, steps, success, cause, pairs, ik, end_distance), None
 
         ints = jnp.zeros((num_envs,), jnp.int32)
-        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints, zeros)
-        (_, _, ret, steps, success, cause, pairs, end_distance), _ = jax.lax.scan(
+        init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints, ints, zeros)
+        (_, _, ret, steps, success, cause, pairs, ik, end_distance), _ = jax.lax.scan(
             step, init, jax.random.split(key_run, length))
         return {"return": ret, "length": steps, "success": success, "cause": cause,
-                "collision_pairs": pairs, "start_distance": start_distance,
+                "collision_pairs": pairs, "ik_failure": ik, "start_distance": start_distance,
                 "end_distance": end_distance, "reset_failed": reset_failed}
 
     return fn

@@ -148,6 +148,10 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evalua
         # every collision names at least one pair; pairs only with collisions
         assert (sum(h["collisions"].values()) >= h["causes"].get("collision", 0.0) - 1e-9
                 and (not h["collisions"] or "collision" in h["causes"]))
+        # IK failures name the arm(s): each at most, together at least the no_ik share
+        no_ik = h["causes"].get("no_ik", 0.0)
+        assert all(0 < v <= no_ik + 1e-9 for v in h["ik_failures"].values())
+        assert sum(h["ik_failures"].values()) >= no_ik - 1e-9
         assert 1 <= h["mean_length"] <= run.sac.episode_length
         lo, hi = h["success_ci95"]
         assert 0 <= lo <= h["success_rate"] <= hi <= 1
@@ -187,6 +191,20 @@ def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, f
         assert (q is None) == ("collision" not in h["causes"])
         assert q is None or 0 <= q[0] <= q[1] <= q[2]
     assert "still UR5e-1 collides in" in evaluate_script.format_result(result)
+
+
+def test_format_result_names_what_ended_the_episodes():
+    h = {"episodes": 10, "invalid_starts": 1, "success_rate": 0.6, "success_ci95": (0.31, 0.83),
+         "causes": {"collision": 0.2, "no_ik": 0.2}, "collisions": {"ur1-ur2": 0.2},
+         "ik_failures": {"ur1": 0.1, "ur2": 0.1}, "mean_length": 40.0, "mean_return": 1.0,
+         "collision_distance_mm": [20.0, 30.0, 40.0]}
+    table = evaluate_script.format_result({"run_dir": "R", "step": 8, "deterministic": True,
+                                           "stage": "8", "success_distance_mm": 15.0, "hardware": {"ramp": h}})
+    line = next(l for l in table.splitlines() if l.startswith("ramp"))
+    assert line.startswith("ramp") and "60.0%" in line and "0.31-0.83" in line
+    for part in ("collision 20.0%", "(ur1-ur2 20.0%)", "[no IK: ur1 10.0%, ur2 10.0%]",
+                 "1 resets without a valid start", "20/30/40 mm"):
+        assert part in line, (part, line)
 
 
 def test_wilson_interval():
