@@ -15,7 +15,9 @@ Episode (Sec. 3.4.2, 3.4.5, Figs. 19-20):
   (:func:`mjxassembly.kinematics.solve_ik`) and checks the initial configuration for contacts
   with one physics forward pass, and that the hardware still rests on its frame member at the
   drawn ``hardware_z`` (not inside a jamb, not off the sill: ``_shift_range``, computed once
-  from MuJoCo signed distances, since hardware and frame never collide in the simulation).
+  from MuJoCo signed distances, since hardware and frame never collide in the simulation), and
+  that both arms are clear of singularities and joint limits at rest (sigma_min at least
+  ``start_singular_value``, so the first step's velocity IK can succeed).
   ``reset_candidates`` draws are evaluated at once (vmapped) and
   the first valid one is taken (rejection sampling with a bound: up to ``reset_rounds`` such
   rounds); ``metrics["reset_rejections"]`` counts the invalid draws before it, and
@@ -50,7 +52,7 @@ Auto-reset semantics (the env resets itself; ``InstallationEnv.auto_reset`` is T
   initial-state draws from the current curriculum in progress (``state.task.draws``). Every
   step gives each ``ik_iterations_per_step`` more IK iterations and checks it with one physics
   forward pass (on MJX one extra substep of the step's physics loop,
-  ``InstallationConfig.fuse_draw_check``); a draw is decided once its IK converged (then valid if collision-free) or used
+  ``InstallationConfig.fuse_draw_check``); a draw is decided once its IK converged (then valid if it passes the checks above) or used
   ``ik_iterations`` (rejected) and is then replaced with a fresh draw. The first valid one
   becomes the next episode's start (the "pending" start in ``state.task``). Drawing ahead
   costs a few IK iterations and one forward pass per step instead of a bounded IK loop and
