@@ -40,7 +40,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
 
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs import installation_task as task
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.envs.installation import IK_ARM_SHIFT, InstallationConfig, InstallationEnv
 
     cur = cgrls.load(task_name)
     tables = cgrls.compile_tables(cur, cgrls.CurriculumConfig(spare_stages=0))
@@ -52,7 +52,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
     def rollout(state, keys):
         def body(s, k):
             s = jax.vmap(env.step)(s, jax.vmap(env.scripted_action)(s, jax.random.split(k, envs)))
-            return s, (s.done, s.metrics["success"], s.metrics["failure_cause"])
+            return s, (s.done, s.metrics["success"], s.metrics["failure_cause"], s.metrics["ik_failure"])
         return jax.lax.scan(body, state, keys)[1]
 
     rows = []
@@ -63,7 +63,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
             t0 = time.perf_counter()
             vec = jnp.tile(tables.vectors[st, t], (envs, 1))
             state = reset(jax.random.split(jax.random.PRNGKey(seed), envs), vec)
-            done, success, cause = map(np.asarray, rollout(state, jax.random.split(jax.random.PRNGKey(seed + 1), steps)))
+            done, success, cause, ik = map(np.asarray, rollout(state, jax.random.split(jax.random.PRNGKey(seed + 1), steps)))
             ended = done > 0
             n = int(ended.sum())
             counts = np.bincount(cause[ended].astype(int), minlength=max(task.FAILURE_NAMES) + 1)
@@ -72,11 +72,15 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
                 "successes": int(success[ended].sum()),
                 "success_share": float(success[ended].sum() / max(n, 1)),
                 "ended": {name: int(counts[c]) for c, name in task.FAILURE_NAMES.items() if counts[c]},
+                # of the no_ik ends, those where UR5e-1 (the scripted action's arm) / UR5e-2 had none
+                "no_ik_arm": {"ur1": int(np.sum(ended & (ik % IK_ARM_SHIFT > 0))),
+                              "ur2": int(np.sum(ended & (ik // IK_ARM_SHIFT > 0)))},
                 "seconds": round(time.perf_counter() - t0, 1),
             })
             r = rows[-1]
             print(f"turn {turn:g} stage {r['stage']} {r['hardware']}: {r['successes']}/{n} "
-                  f"({r['success_share']:.0%}) failures {r['ended']}", flush=True)
+                  f"({r['success_share']:.0%}) failures {r['ended']}"
+                  + (f", no IK by arm {r['no_ik_arm']}" if r["ended"].get("no_ik") else ""), flush=True)
     return rows
 
 
