@@ -273,8 +273,8 @@ class InstallationConfig:
     ``NO_IK``); starts nearer a singularity are rejected like colliding ones. Before this
     check, 2 of 96 Task 1 stage-5 and stage-8 episodes with UR5e-1 held still ended in
     ``NO_IK`` at their first step (UR5e-1 singular at its start, never UR5e-2). With the
-    scripted approach in stage 8 (32 envs, 300 steps), every start under 0.01 failed so at
-    step 0, and 10 of 15 starts in [0.01, 0.03) failed within 12 steps, against 8 of 145 at
+    scripted approach in stage 8 (32 envs, 300 steps, 178 episodes), all 6 starts under 0.01
+    failed so at step 0 and 10 of 15 in [0.01, 0.03) within 12 steps, against 12 of 157 at
     0.03 and above."""
     table_height: float = 0.0
     """z of the table/clamp plane (m); the lower bound of the reach box of Eq. (3-5)."""
