@@ -416,22 +416,28 @@ def _sigma_min(chain, q):
 
 
 def test_starts_keep_clear_of_singularities(env, fns):
-    # Every start reset hands out, here from Task 1's last stage (rotated tool, where UR5e-1
-    # starts near its wrist singularity most often), has both arms' sigma_min >= the bound.
+    # Task 1's last stage (rotated tool) draws starts near UR5e-1's wrist singularity: with the
+    # bound lowered to the step's own 0.01, seeds 5 and 6 each start an env at sigma_min 0.016
+    # (measured). With the default bound, no start of seeds 0-7 is under it, for either arm.
     from mjxassembly import curriculum as cgrls
 
     reset, _ = fns
+    loose = InstallationEnv(InstallationConfig(engine="c", start_singular_value=0.01))
     tables = cgrls.compile_tables(cgrls.load("task1"), cgrls.CurriculumConfig(spare_stages=0))
     vec = jnp.tile(jnp.asarray(tables.vectors[-1, 0]), (B, 1))
     bound = env.config.start_singular_value
-    for seed in range(4):
+    loose_reset = jax.jit(jax.vmap(loose.reset))
+    for seed in (5, 6):
+        q = np.asarray(loose_reset(_keys(seed), vec).task.episode.q_cmd)
+        assert 0.01 <= min(_sigma_min(env.chain1, q[b, :6]) for b in range(B)) < bound
+    for seed in range(8):
         q = np.asarray(reset(_keys(seed), vec).task.episode.q_cmd)
         for b in range(B):
             assert _sigma_min(env.chain1, q[b, :6]) >= bound and _sigma_min(env.chain2, q[b, 6:]) >= bound
     # The check itself: a start turned towards the wrist singularity (wrist_2 -> 0) is
     # rejected once sigma_min drops under the bound, also above the step's own 0.01.
     q0 = q[0].copy()
-    clear = jax.jit(env._clear_at_rest)
+    clear, clear_loose = jax.jit(env._clear_at_rest), jax.jit(loose._clear_at_rest)
     assert bool(clear(jnp.asarray(q0.reshape(2, 6))))
     lo, hi = 0.0, float(q0[4])  # bisect wrist_2 for sigma_min = 0.02
     for _ in range(40):
@@ -441,10 +447,9 @@ def test_starts_keep_clear_of_singularities(env, fns):
     near[4] = hi
     assert 0.015 < _sigma_min(env.chain1, near[:6]) < bound
     assert not bool(clear(jnp.asarray(near.reshape(2, 6))))
-    loose = InstallationEnv(InstallationConfig(engine="c", start_singular_value=0.01))
-    assert bool(jax.jit(loose._clear_at_rest)(jnp.asarray(near.reshape(2, 6))))
+    assert bool(clear_loose(jnp.asarray(near.reshape(2, 6))))
     candle = np.array([0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0])
-    assert not bool(loose._clear_at_rest(jnp.asarray(np.stack([candle, q0[6:]]))))
+    assert not bool(clear_loose(jnp.asarray(np.stack([candle, q0[6:]]))))
 
 
 def test_timeout_truncates_at_100_steps(env, fns):
