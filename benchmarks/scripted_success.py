@@ -40,7 +40,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
 
     from mjxassembly import curriculum as cgrls
     from mjxassembly.envs import installation_task as task
-    from mjxassembly.envs.installation import IK_ARM_SHIFT, InstallationConfig, InstallationEnv
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv, ik_failure_codes
 
     cur = cgrls.load(task_name)
     tables = cgrls.compile_tables(cur, cgrls.CurriculumConfig(spare_stages=0))
@@ -73,8 +73,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
                 "success_share": float(success[ended].sum() / max(n, 1)),
                 "ended": {name: int(counts[c]) for c, name in task.FAILURE_NAMES.items() if counts[c]},
                 # of the no_ik ends, those where UR5e-1 (the scripted action's arm) / UR5e-2 had none
-                "no_ik_arm": {"ur1": int(np.sum(ended & (ik % IK_ARM_SHIFT > 0))),
-                              "ur2": int(np.sum(ended & (ik // IK_ARM_SHIFT > 0)))},
+                "no_ik_arm": dict(zip(("ur1", "ur2"), (int(np.sum(c[ended] > 0)) for c in ik_failure_codes(ik)))),
                 "seconds": round(time.perf_counter() - t0, 1),
             })
             r = rows[-1]

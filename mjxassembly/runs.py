@@ -221,7 +221,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         out["return"] = {"mean": float(np.mean(res["return"])), "std": float(np.std(res["return"]))}
         return out
 
-    from mjxassembly.envs.installation import COLLISION_PAIRS, IK_ARM_SHIFT
+    from mjxassembly.envs.installation import COLLISION_PAIRS, ik_failure_codes
     from mjxassembly.envs.installation_task import FAILURE_NAMES, FailureCause
 
     index = resolve_stage(run, stage)
@@ -244,8 +244,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         pairs = {f"{a}-{b}": float(np.mean(res["collision_pairs"] >> bit & 1))
                  for bit, (a, b) in enumerate(COLLISION_PAIRS)}
         # both arms can fail in one step, so the shares can add up to more than causes' no_ik
-        ik_arms = {"ur1": float(np.mean(res["ik_failure"] % IK_ARM_SHIFT > 0)),
-                   "ur2": float(np.mean(res["ik_failure"] // IK_ARM_SHIFT > 0))}
+        ik_arms = dict(zip(("ur1", "ur2"), (float(np.mean(c > 0)) for c in ik_failure_codes(res["ik_failure"]))))
         out["hardware"][name] = {
             "episodes": n,
             "invalid_starts": int((~valid).sum()),

@@ -201,7 +201,7 @@ def test_format_result_names_what_ended_the_episodes():
     table = evaluate_script.format_result({"run_dir": "R", "step": 8, "deterministic": True,
                                            "stage": "8", "success_distance_mm": 15.0, "hardware": {"ramp": h}})
     line = next(l for l in table.splitlines() if l.startswith("ramp"))
-    assert line.startswith("ramp") and "60.0%" in line and "0.31-0.83" in line
+    assert "60.0%" in line and "0.31-0.83" in line
     for part in ("collision 20.0%", "(ur1-ur2 20.0%)", "[no IK: ur1 10.0%, ur2 10.0%]",
                  "1 resets without a valid start", "20/30/40 mm"):
         assert part in line, (part, line)

@@ -460,11 +460,18 @@ IK_ARM_SHIFT = 32
 :class:`~mjxassembly.kinematics.IKFailure` codes (bits below 32) of both arms, packed."""
 
 
+def ik_failure_codes(values) -> tuple[np.ndarray, np.ndarray]:
+    """``(UR5e-1, UR5e-2)`` int arrays of :class:`~mjxassembly.kinematics.IKFailure` codes of
+    ``metrics["ik_failure"]`` values (any shape; 0, 0 where a transition did not end in
+    ``NO_IK``)."""
+    v = np.asarray(values).astype(np.int64)
+    return v % IK_ARM_SHIFT, v // IK_ARM_SHIFT
+
+
 def split_ik_failure(value) -> tuple[kinematics.IKFailure, kinematics.IKFailure]:
-    """``(UR5e-1, UR5e-2)`` :class:`~mjxassembly.kinematics.IKFailure` flags of one
-    ``metrics["ik_failure"]`` value (0, 0 for a transition that did not end in ``NO_IK``)."""
-    v = int(value)
-    return kinematics.IKFailure(v % IK_ARM_SHIFT), kinematics.IKFailure(v // IK_ARM_SHIFT)
+    """:func:`ik_failure_codes` of one value, as flags."""
+    ur1, ur2 = ik_failure_codes(value)
+    return kinematics.IKFailure(int(ur1)), kinematics.IKFailure(int(ur2))
 
 
 METRIC_NAMES = (
@@ -1269,7 +1276,7 @@ class InstallationEnv(Env):
           :data:`COLLISION_PAIRS` in contact as bits (bit k: pair k), else 0; ``ik_failure`` on
           a transition that ends in ``NO_IK``, ``code1 + IK_ARM_SHIFT * code2`` with the
           :class:`~mjxassembly.kinematics.IKFailure` codes of UR5e-1 (policy) and UR5e-2
-          (scripted LIN), else 0 (:func:`split_ik_failure` decodes it).
+          (scripted LIN), else 0 (:func:`ik_failure_codes` decodes it).
         """
         cfg, geo = self.config, self._geo
         key_next, key_obs, key_cand = jax.random.split(state.info["rng"], 3)
