@@ -254,7 +254,7 @@ def test_rules_monotone_starts_easiest_harder_even_steps():
     # stage 1 starts C1 at C12; C1 steps back at stage 2; stage 2 advances one parameter and its
     # difficulty 0.5 (C22) equals stage 1's 0.5 (C12): not harder
     assert {"starts_easiest:C1", "monotone:C1@2", "min_advanced:2", "harder:2"} <= ids
-    # steps 1 and 0.01: the first is 1.98 x their mean 0.505 (< 2), a ratio of 1.5 flags it
+    # two steps, the first 1.99 x their mean (< 2, the default ratio); a ratio of 1.5 flags it
     d = minimal_tree()
     d["top_tasks"][0]["parameters"][0]["subs"] = [{"label": f"C1{k}", "list": [0.01 * k]} for k in range(1, 102)]
     d["top_tasks"][0]["parameters"][1]["subs"] = d["top_tasks"][0]["parameters"][1]["subs"][:2]
@@ -437,9 +437,10 @@ def test_recent_success_reads_the_last_episodes_of_the_stage_only(task1):
     state, _ = _record(tables, state, done, done)
     state, _ = _record(tables, state, done, jnp.array([True, True, True, False, True]))
     assert float(C.recent_success(state, 4)[0]) == pytest.approx(0.75)
-    # a replayed episode (env 0 playing an earlier stage) does not count
-    state = state.replace(env_stage=state.env_stage.at[0].set(-1))
-    state, _ = _record(tables, state, done, jnp.array([True, False, False, False, False]))
+    # a replayed episode (env 4, written last, playing an earlier stage) does not count: the
+    # newest 4 of this stage are envs 3, 2, 1, 0 (0.25 if env 4's success were counted)
+    state = state.replace(env_stage=state.env_stage.at[4].set(-1))
+    state, _ = _record(tables, state, done, jnp.array([False, False, False, False, True]))
     assert float(C.recent_success(state, 4)[0]) == 0.0
 
 
@@ -464,7 +465,7 @@ def test_window_end_causes_are_logged_and_cleared_at_an_advance(task1):
         state, _ = _record(tables, state, done, done, jnp.zeros(5, jnp.int32))
     assert int(state.stage) == 1
     m = C.metrics(tables, state, ("ramp",), causes)
-    assert float(m["ended/collision"]) == 0.0 and "ended/none" not in m
+    assert float(m["ended/collision"]) == 0.0 and float(m["ended/cup_crash"]) == 0.0
 
 
 def test_episodes_of_other_stages_do_not_count(task1):
@@ -691,6 +692,10 @@ def test_hook_hands_vectors_to_self_resetting_envs(task2):
     extra = jax.jit(hook.init)(jax.random.PRNGKey(0))
     held = extra.vectors
     running = extra.state.env_task
+    # init assigns immediately (pending == running): make the pending top tasks differ, so the
+    # check below tells the running episode's assignment from the pending one
+    pending = (running + 1) % len(task2.top_tasks)
+    extra = extra.replace(state=extra.state.replace(pending_task=pending))
     # env 4's transition was invalid: done, not finished; env 2 restarted from its last start
     done = jnp.array([1.0, 0.0, 1.0, 0.0, 1.0])
     finished = jnp.array([1.0, 0.0, 1.0, 0.0, 0.0])
@@ -702,10 +707,12 @@ def test_hook_hands_vectors_to_self_resetting_envs(task2):
     np.testing.assert_array_equal(out.vec[np.array([0, 2, 4])], extra.vectors[np.array([0, 2, 4])])
     np.testing.assert_array_equal(out.vec[np.array([1, 3])], 0)
     # two finished episodes recorded, one success; the new episodes of envs 0 and 4 came from
-    # the vectors they held, env 2's from its previous start
+    # the vectors they held (the pending assignment), env 2's from its previous start (the
+    # running one); envs 1 and 3 did not end and keep both
     assert int(extra.state.stage_episodes) == 2 and int(extra.state.stage_successes) == 1
-    np.testing.assert_array_equal(extra.state.env_task, running)
-    np.testing.assert_array_equal(extra.state.pending_task[np.array([1, 3])], running[np.array([1, 3])])
+    took_pending = np.array([True, False, False, False, True])
+    np.testing.assert_array_equal(extra.state.env_task, np.where(took_pending, pending, running))
+    np.testing.assert_array_equal(extra.state.pending_task[np.array([1, 3])], pending[np.array([1, 3])])
 
 
 def test_stage_change_markers_and_plot():

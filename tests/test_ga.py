@@ -420,9 +420,12 @@ def test_exact_resume_from_memory(rand_ga, toy, tmp_path):
     assert h["stage"].tolist() == [1, 2, 3, 4, 5, 6] and h["paths"].shape == (6, 2, 4, 11, 3)
     np.testing.assert_allclose(h["winner_score"][-1], np.asarray(straight.winner_score),
                                rtol=1e-6)
-    assert "stage" in list_memory(tmp_path / "mem")
+    listing = list_memory(tmp_path / "mem").splitlines()
+    assert len(listing) == 2 + 6  # title, header, one row per stage
+    assert [int(line.split()[0]) for line in listing[2:]] == [1, 2, 3, 4, 5, 6]
     files = plot_memory(tmp_path / "mem")
-    assert all(f.exists() for f in files)
+    assert [f.name for f in files] == ["improvement.png", "best_score.png"]
+    assert all(f.stat().st_size > 0 for f in files)
     mem.close()
     with pytest.raises(ValueError, match="already holds a GA memory"):
         Memory.create(tmp_path / "mem", config=gar.config, paths=paths, n_k=toy.n_k,
@@ -459,7 +462,7 @@ def test_ga_bad_inputs(toy):
 def test_table_i_taught_paths_match_the_cable_scene():
     from mjxassembly.ga.trajectories import TABLE_I_NAMES, trajectory_path
 
-    cable = pytest.importorskip("mjxassembly.envs.cable")
+    from mjxassembly.envs import cable
     for name in TABLE_I_NAMES:
         path = trajectory_path(name)
         points, mutable = cable.taught_path(*name.split("_"))

@@ -54,15 +54,22 @@ def test_first_reaching_needs_a_full_window_and_skips_nan():
     assert sac_run.last_value([{"e": 0.1}, {"e": math.nan}, {}], "e") == 0.1
 
 
-def test_recorder_stops_before_a_chunk_would_pass_the_deadline(tmp_path):
-    import time
-
-    t0 = time.perf_counter()
-    rec = sac_run.Recorder(tmp_path / "a.csv", t0, deadline=t0 + 3600.0)
-    rec(10, {"x": 1.0})  # a chunk of ~0 s with an hour left: goes on
-    late = sac_run.Recorder(tmp_path / "b.csv", t0, deadline=t0 - 1.0)
-    with pytest.raises(sac_run.BudgetReached):
+def test_recorder_stops_before_a_chunk_would_pass_the_deadline(tmp_path, monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(sac_run.time, "perf_counter", lambda: clock[0])
+    # built at t = 0; the first chunk ends at t = 10: another 10 s chunk ends at 20
+    rec = sac_run.Recorder(tmp_path / "a.csv", 0.0, deadline=25.0)
+    clock[0] = 10.0
+    rec(10, {"x": 1.0})  # 20 <= 25: goes on
+    clock[0] = 20.0
+    with pytest.raises(sac_run.BudgetReached):  # the next chunk would end at 30 > 25
+        rec(20, {"x": 2.0})
+    clock[0] = 0.0
+    late = sac_run.Recorder(tmp_path / "b.csv", 0.0, deadline=15.0)
+    clock[0] = 10.0
+    with pytest.raises(sac_run.BudgetReached):  # 10 + 10 > 15, although 10 < 15
         late(10, {"x": 1.0})
+    assert [r["wall_seconds"] for r in rec.rows] == [10.0, 20.0]
     assert late.rows[0]["x"] == 1.0 and (tmp_path / "b.csv").read_text().startswith("step,x,wall_seconds")
 
 
@@ -142,7 +149,7 @@ def test_final_stage_vector_is_the_last_row_of_the_compiled_tables():
         curriculum_task1.final_stage_vector(cgrls.load("task2"))
 
 
-def test_scripted_success_table_and_its_argument_errors():
+def test_scripted_success_table_and_its_argument_errors(capsys):
     scripted_success = load("benchmarks/scripted_success.py")
     rows = [{"stage": "1", "hardware": "ramp", "turn": 0.0, "episodes": 332, "success_share": 0.831},
             {"stage": "1", "hardware": "ramp", "turn": 0.35, "episodes": 330, "success_share": 0.85},
@@ -151,6 +158,8 @@ def test_scripted_success_table_and_its_argument_errors():
     assert lines[0] == "| stage | hardware | turn 0 rad | turn 0.35 rad |"
     assert lines[2] == "| 1 | ramp | 83% of 332 | 85% of 330 |"
     assert lines[3] == "| 8 | ramp | - | 61% of 90 |"  # a setting without the row
-    for argv in (["--turns", "4"], ["--envs", "0"]):
+    for argv, message in ((["--turns", "4"], "--turns must lie in [0, pi]"),
+                          (["--envs", "0"], "--envs and --steps must be positive")):
         with pytest.raises(SystemExit):
             scripted_success.main(argv)
+        assert message in capsys.readouterr().err

@@ -1,5 +1,6 @@
 """Logging sinks, training plots and the train.py CLI."""
 
+import dataclasses
 import json
 import math
 import os
@@ -113,15 +114,21 @@ def test_train_cli_help():
 
 
 def test_train_cli_stop_request_handles_sigint_and_sigterm():
-    before = signal.getsignal(signal.SIGTERM)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     stop = train_script.StopRequest()
     with stop.installed():
         assert not stop()
         os.kill(os.getpid(), signal.SIGTERM)
         assert stop() and stop.signal == signal.SIGTERM
-        with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C stops at once
+    # a first Ctrl-C asks for a stop (no KeyboardInterrupt, unlike Python's default handler);
+    # a second one stops at once
+    stop = train_script.StopRequest()
+    with stop.installed():
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stop() and stop.signal == signal.SIGINT
+        with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
-    assert signal.getsignal(signal.SIGTERM) is before
+    assert {s: signal.getsignal(s) for s in before} == before
 
 
 def test_train_cli_target_entropy_reaches_the_sac_config():
@@ -140,14 +147,20 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
 
     sac_run = load("benchmarks/sac_run.py")
 
-    args = train_script._parser().parse_args(["--steps", "4000", "--num-envs", "4", "--lr", "1e-3",
-                                              "--hidden", "64", "64"])
+    args = train_script._parser().parse_args(["--steps", "4000", "--num-envs", "4", "--hidden", "64", "64"])
     cli = train_script._sac_config(args, "installation", "cpu")
     bench = sac_run.installation_sac_config(4000, 4, gpu=False, hidden=(64, 64))
-    assert (cli.learning_rate, cli.alpha_learning_rate, cli.hidden_sizes) == (1e-3, 1e-3, (64, 64))
     assert (cli.num_envs, cli.grad_updates_per_step, cli.epochs_per_chunk) == (4, 4, 50)
-    assert (bench.num_envs, bench.grad_updates_per_step, bench.learning_starts) == (4, 4, 2000)
     assert cli.learning_starts == 2000 and cli.eval_interval == 200 and bench.eval_interval == 400
+    # every other field equal (the chunking differs: 20 reports vs 100, rounded to whole
+    # chunks; the benchmarks write no checkpoints)
+    differ = {"num_timesteps", "epochs_per_chunk", "eval_interval", "checkpoint_interval"}
+    cli_fields = {k: v for k, v in dataclasses.asdict(cli).items() if k not in differ}
+    bench_fields = {k: v for k, v in dataclasses.asdict(bench).items() if k not in differ}
+    assert cli_fields == bench_fields
+    assert cli_fields["hidden_sizes"] == (64, 64) and cli_fields["learning_starts"] == 2000
+    lr = train_script._sac_config(train_script._parser().parse_args(["--lr", "1e-3"]), "installation", "cpu")
+    assert (lr.learning_rate, lr.alpha_learning_rate) == (1e-3, 1e-3)
     with pytest.raises(TypeError, match="unknown SACConfig fields"):
         presets.sac_config(presets.INSTALLATION, "cpu", 4000, hiden_sizes=(64,))
     with pytest.raises(ValueError, match="'gpu' or 'cpu'"):

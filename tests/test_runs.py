@@ -119,7 +119,7 @@ def test_load_run_rebuilds_the_curriculum_of_the_checkpoint(task2_run, task2_loa
     original = cgrls.load("task2")
     assert run.step == 500 and run.stage == 3 and run.env.physics.engine == "c"
     assert len(run.curriculum.stages) == len(original.stages) + 1  # the stall insertion
-    assert run.stage_name(2) not in [s.name for s in original.stages]
+    assert run.stage_name(2) == "2.5" and run.stage_name(3) == "3"  # inserted before stage 3
     assert runs.resolve_stage(run, "current") == 3 and runs.resolve_stage(run, "final") == 11
     assert runs.resolve_stage(run, "11") == 11
     with pytest.raises(ValueError, match="unknown stage '99'"):
@@ -176,7 +176,21 @@ def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, f
     np.testing.assert_allclose(still["end_distance"], still["start_distance"], atol=2e-3)
     assert np.all(still["return"] != moving["return"])  # the policy did act in the other run
 
+    # evaluate's numbers are those of the same rollouts replayed here (seed 0, hardware t's key
+    # folded in): the policy's success and the still arm's collisions on the same valid starts
+    from mjxassembly.envs.installation_task import FailureCause
+
     result = final_evaluation
+    for t, (name, vec) in enumerate(runs.stage_vectors(run, "final").items()):
+        key_hw = jax.random.fold_in(jax.random.PRNGKey(0), t)
+        policy_run = runs._rollouts(fn, run.actor_params, vec, 1, key_hw)
+        still_run = runs._rollouts(fn, run.actor_params, vec, 1, key_hw, still=True)
+        valid = ~policy_run["reset_failed"]
+        h = result["hardware"][name]
+        assert h["invalid_starts"] == int((~valid).sum()) and h["episodes"] == int(valid.sum())
+        assert h["success_rate"] == pytest.approx(float(policy_run["success"][valid].mean()))
+        assert h["still_arm"]["collision_rate"] == pytest.approx(
+            float(np.mean(still_run["cause"][valid] == FailureCause.COLLISION)))
     for name, h in result["hardware"].items():
         st = h["still_arm"]
         hit = st["collision_rate"] * h["episodes"]
