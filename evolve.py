@@ -55,7 +55,10 @@ def parse_args(argv=None):
     parser.add_argument("--list", type=pathlib.Path, default=None, metavar="DIR",
                         help="print the stages saved in a memory directory and exit")
     parser.add_argument("--engine", choices=("mjx", "c"), default=None,
-                        help="physics engine (default: mjx on a GPU, c on CPU)")
+                        help="physics engine (default: mjx on a GPU, c on CPU). On a GPU host, "
+                             "'c' (MuJoCo on the host's cores) is the faster one for a few runs: "
+                             "a stage of 16 executions took 0.72 s there against 10.0 s on MJX "
+                             "(H100 host, 16 cores; benchmarks/RESULTS.md)")
     parser.add_argument("--repeats", type=int, default=1,
                         help="executions of each path per stage with randomised physics")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed")
