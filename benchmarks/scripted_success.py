@@ -65,6 +65,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
             state = reset(jax.random.split(jax.random.PRNGKey(seed), envs), vec)
             done, success, cause, ik = map(np.asarray, rollout(state, jax.random.split(jax.random.PRNGKey(seed + 1), steps)))
             ended = done > 0
+            ik1, ik2 = ik_failure_codes(ik)
             n = int(ended.sum())
             counts = np.bincount(cause[ended].astype(int), minlength=max(task.FAILURE_NAMES) + 1)
             rows.append({
@@ -73,7 +74,7 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
                 "success_share": float(success[ended].sum() / max(n, 1)),
                 "ended": {name: int(counts[c]) for c, name in task.FAILURE_NAMES.items() if counts[c]},
                 # of the no_ik ends, those where UR5e-1 (the scripted action's arm) / UR5e-2 had none
-                "no_ik_arm": dict(zip(("ur1", "ur2"), (int(np.sum(c[ended] > 0)) for c in ik_failure_codes(ik)))),
+                "no_ik_arm": {"ur1": int(np.sum(ik1[ended] > 0)), "ur2": int(np.sum(ik2[ended] > 0))},
                 "seconds": round(time.perf_counter() - t0, 1),
             })
             r = rows[-1]

@@ -244,7 +244,8 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         pairs = {f"{a}-{b}": float(np.mean(res["collision_pairs"] >> bit & 1))
                  for bit, (a, b) in enumerate(COLLISION_PAIRS)}
         # both arms can fail in one step, so the shares can add up to more than causes' no_ik
-        ik_arms = dict(zip(("ur1", "ur2"), (float(np.mean(c > 0)) for c in ik_failure_codes(res["ik_failure"]))))
+        ik1, ik2 = ik_failure_codes(res["ik_failure"])
+        ik_arms = {"ur1": float(np.mean(ik1 > 0)), "ur2": float(np.mean(ik2 > 0))}
         out["hardware"][name] = {
             "episodes": n,
             "invalid_starts": int((~valid).sum()),

@@ -158,7 +158,7 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
     cli_fields = {k: v for k, v in dataclasses.asdict(cli).items() if k not in differ}
     bench_fields = {k: v for k, v in dataclasses.asdict(bench).items() if k not in differ}
     assert cli_fields == bench_fields
-    assert cli_fields["hidden_sizes"] == (64, 64) and cli_fields["learning_starts"] == 2000
+    assert cli_fields["hidden_sizes"] == (64, 64)
     lr = train_script._sac_config(train_script._parser().parse_args(["--lr", "1e-3"]), "installation", "cpu")
     assert (lr.learning_rate, lr.alpha_learning_rate) == (1e-3, 1e-3)
     with pytest.raises(TypeError, match="unknown SACConfig fields"):

@@ -176,22 +176,21 @@ def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, f
     np.testing.assert_allclose(still["end_distance"], still["start_distance"], atol=2e-3)
     assert np.all(still["return"] != moving["return"])  # the policy did act in the other run
 
-    # evaluate's numbers are those of the same rollouts replayed here (seed 0, hardware t's key
-    # folded in): the policy's success and the still arm's collisions on the same valid starts
-    # (the first hardware, hinge_track, t = 0; the others take the same code path)
+    # evaluate's numbers are those of the same rollouts replayed here (seed 0 with the
+    # hardware's index folded in; the first hardware, hinge_track, the others take the same
+    # code path): the policy's success and the still arm's collisions on the same valid starts
     from mjxassembly.envs.installation_task import FailureCause
 
     result = final_evaluation
-    for t, (name, vec) in list(enumerate(runs.stage_vectors(run, "final").items()))[:1]:
-        key_hw = jax.random.fold_in(jax.random.PRNGKey(0), t)
-        policy_run = runs._rollouts(fn, run.actor_params, vec, 1, key_hw)
-        still_run = runs._rollouts(fn, run.actor_params, vec, 1, key_hw, still=True)
-        valid = ~policy_run["reset_failed"]
-        h = result["hardware"][name]
-        assert h["invalid_starts"] == int((~valid).sum()) and h["episodes"] == int(valid.sum())
-        assert h["success_rate"] == pytest.approx(float(policy_run["success"][valid].mean()))
-        assert h["still_arm"]["collision_rate"] == pytest.approx(
-            float(np.mean(still_run["cause"][valid] == FailureCause.COLLISION)))
+    key_hw = jax.random.fold_in(jax.random.PRNGKey(0), 0)
+    policy_run = runs._rollouts(fn, run.actor_params, vector, 1, key_hw)
+    still_run = runs._rollouts(fn, run.actor_params, vector, 1, key_hw, still=True)
+    valid = ~policy_run["reset_failed"]
+    h = result["hardware"]["hinge_track"]
+    assert h["invalid_starts"] == int((~valid).sum()) and h["episodes"] == int(valid.sum())
+    assert h["success_rate"] == pytest.approx(float(policy_run["success"][valid].mean()))
+    assert h["still_arm"]["collision_rate"] == pytest.approx(
+        float(np.mean(still_run["cause"][valid] == FailureCause.COLLISION)))
     for name, h in result["hardware"].items():
         st = h["still_arm"]
         hit = st["collision_rate"] * h["episodes"]
