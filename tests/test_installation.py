@@ -616,7 +616,7 @@ def test_scripted_action_turns_the_tool_back_to_its_nominal_orientation(env, fns
 def rollout(env):
     def run(state, keys):
         def body(s, k):
-            a = jax.random.uniform(k, (B, 6), minval=-1.0, maxval=1.0)
+            a = jax.random.uniform(k, (s.done.shape[0], 6), minval=-1.0, maxval=1.0)  # any batch
             s = jax.vmap(env.step)(s, a)
             return s, (s.obs, s.reward, s.done, s.info["next_obs"], s.metrics["failure_cause"])
         return jax.lax.scan(body, state, keys)
@@ -641,8 +641,12 @@ def test_scan_equals_python_loop_and_is_deterministic(env, fns, rollout):
 
 
 def test_1000_random_episodes_without_nan(env, fns, rollout):
+    # at batch 32 (its own compile of the reset and the scan): an env step costs 1.0 ms here
+    # against 2.3 ms at batch 4, and the soak needs about 60k env steps
     reset, _ = fns
-    state = reset(_keys(11), jnp.tile(jnp.asarray(task.default_curriculum()), (B, 1)))
+    soak = 32
+    state = reset(jax.random.split(jax.random.PRNGKey(11), soak),
+                  jnp.tile(jnp.asarray(task.default_curriculum()), (soak, 1)))
     episodes, chunk = 0, 0
     causes = np.zeros(len(FailureCause) + 1, int)
     while episodes < 1000:
@@ -654,7 +658,7 @@ def test_1000_random_episodes_without_nan(env, fns, rollout):
         episodes += int(done.sum())
         np.add.at(causes, np.asarray(cause)[done > 0].astype(int), 1)
         chunk += 1
-        assert chunk < 400, f"only {episodes} episodes after {chunk * 30} steps"
+        assert chunk < 100, f"only {episodes} episodes after {chunk * 30} steps of {soak} envs"
     assert causes[FailureCause.DIVERGED] == 0, causes
 
 
