@@ -14,3 +14,20 @@ start inherit the flag through ``XLA_FLAGS``.
 from mjxassembly.xla_flags import set_cpu_flags  # never imports JAX
 
 set_cpu_flags(extra=("--xla_backend_optimization_level=0",))
+
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _free_compiled_programs():
+    """After each test file (its module-scoped fixtures torn down first), drop JAX's compiled
+    programs and trace caches: no later file reuses them (each builds its own envs), and kept
+    they made a test process grow by about 0.2 GB per file, to 6.3 GB across the two workers."""
+    yield
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
