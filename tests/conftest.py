@@ -11,14 +11,13 @@ two reach-learning tests took 33 s and 15 s instead of 28 s and 12 s. Subprocess
 start inherit the flag through ``XLA_FLAGS``.
 """
 
+import gc
+
+import pytest
+
 from mjxassembly.xla_flags import set_cpu_flags  # never imports JAX
 
 set_cpu_flags(extra=("--xla_backend_optimization_level=0",))
-
-
-import gc  # noqa: E402
-
-import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)

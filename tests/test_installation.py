@@ -51,8 +51,8 @@ def _curricula(**per_hardware):
     return jnp.asarray(np.tile(vec, (B, 1)))
 
 
-def _keys(seed=0):
-    return jax.random.split(jax.random.PRNGKey(seed), B)
+def _keys(seed=0, batch=B):
+    return jax.random.split(jax.random.PRNGKey(seed), batch)
 
 
 def _run(step, state, action, n):
@@ -645,8 +645,7 @@ def test_1000_random_episodes_without_nan(env, fns, rollout):
     # against 2.3 ms at batch 4, and the soak needs about 60k env steps
     reset, _ = fns
     soak = 32
-    state = reset(jax.random.split(jax.random.PRNGKey(11), soak),
-                  jnp.tile(jnp.asarray(task.default_curriculum()), (soak, 1)))
+    state = reset(_keys(11, soak), jnp.tile(jnp.asarray(task.default_curriculum()), (soak, 1)))
     episodes, chunk = 0, 0
     causes = np.zeros(len(FailureCause) + 1, int)
     while episodes < 1000:

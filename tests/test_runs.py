@@ -12,7 +12,7 @@ from script_modules import load
 from mjxassembly import curriculum as cgrls
 from mjxassembly import runs
 from mjxassembly.memory import CheckpointError, SACCheckpointer
-from mjxassembly.sac import SACConfig, get_trainer, make_networks
+from mjxassembly.sac import SACConfig, get_trainer, make_networks, presets
 
 evaluate_script = load("evaluate.py")
 train_script = load("train.py")
@@ -89,10 +89,11 @@ def task2_run(tmp_path_factory):
     """A Task 2 run dir as train.py writes it, with a random actor and the curriculum in stage
     index 3 after one stall insertion at index 2 (no training: only what load_run reads)."""
     run_dir = tmp_path_factory.mktemp("task2")
-    # episode_length as the installation preset (the env's own 100-step limit): evaluate
-    # scans that many steps per round
+    # episode_length as train.py's installation preset (the env's own 100-step limit):
+    # evaluate scans that many steps per round
     sac = SACConfig(num_envs=2, num_timesteps=1000, batch_size=8, buffer_size=100,
-                    hidden_sizes=(8,), learning_starts=10, episode_length=100)
+                    hidden_sizes=(8,), learning_starts=10,
+                    episode_length=presets.PRESETS["installation"]["episode_length"])
     args = {**vars(train_script._parser().parse_args([])), "task": "task2", "engine": "c"}
     record = {"args": args, "sac": json.loads(json.dumps(dataclasses.asdict(sac))),
               "env": "installation", "task": "task2"}
