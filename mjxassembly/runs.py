@@ -298,6 +298,8 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     replaces the policy by zero actions: UR5e-1 holds its start pose from the same starts (the
     starts depend on ``key`` alone). One compile serves every hardware of a stage, both modes and every later
     call with the same env and config."""
+    from mjxassembly.sac.train import scan_while_alive
+
     length = sac.episode_length
     policy = _inference(sac, env)
 
@@ -330,12 +332,13 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
                 ik = jnp.where(ended, state.metrics["ik_failure"].astype(jnp.int32), ik)
             end_distance = jnp.where(alive > 0, before, end_distance)
             alive = alive * (1.0 - (state.done > 0))
-            return (state, alive, ret, steps, success, cause, pairs, ik, end_distance), None
+            return state, alive, ret, steps, success, cause, pairs, ik, end_distance
 
         ints = jnp.zeros((num_envs,), jnp.int32)
         init = (state, zeros + 1.0, zeros, zeros, jnp.zeros((num_envs,), bool), ints, ints, ints, zeros)
-        (_, _, ret, steps, success, cause, pairs, ik, end_distance), _ = jax.lax.scan(
-            step, init, jax.random.split(key_run, length))
+        # ends when every env's first episode has (mostly well before ``length``)
+        _, _, ret, steps, success, cause, pairs, ik, end_distance = scan_while_alive(
+            step, init, length, lambda carry: carry[1], xs=jax.random.split(key_run, length))
         return {"return": ret, "length": steps, "success": success, "cause": cause,
                 "collision_pairs": pairs, "ik_failure": ik, "start_distance": start_distance,
                 "end_distance": end_distance, "reset_failed": reset_failed}

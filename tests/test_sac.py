@@ -22,7 +22,7 @@ from mjxassembly.sac import SACConfig, get_trainer, make_inference_fn, make_netw
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
 from mjxassembly.sac.networks import check_set_slice, squashed_gaussian_log_prob
-from mjxassembly.sac.train import EpisodeWindow, NonFiniteError
+from mjxassembly.sac.train import EpisodeWindow, NonFiniteError, scan_while_alive
 
 LOG_N0 = -0.5 * math.log(2 * math.pi)  # log N(0; 0, 1) = -0.9189385
 
@@ -526,6 +526,26 @@ def test_scripted_exploration_needs_an_env_that_scripts():
 
 
 # ----- success window and LR strategy ------------------------------------------------------
+
+
+def test_scan_while_alive_equals_the_full_scan_and_stops_when_all_are_done():
+    lifetimes = jnp.array([3, 1, 5])  # env i is done after lifetimes[i] steps
+
+    def step(carry, x):
+        t, alive, total, iterations = carry
+        total = total + alive * x  # recorded only while alive
+        alive = alive * (t + 1 < lifetimes)
+        return t + 1, alive, total, iterations + 1
+
+    xs = jnp.arange(1.0, 11.0)  # 10-step limit
+    init = (0, jnp.ones(3), jnp.zeros(3), 0)
+    full, _ = jax.lax.scan(lambda c, x: (step(c, x), None), init, xs)
+    early = jax.jit(lambda c: scan_while_alive(step, c, 10, lambda c: c[1], xs=xs))(init)
+    np.testing.assert_array_equal(early[2], full[2])
+    np.testing.assert_array_equal(early[2], [1 + 2 + 3, 1, 1 + 2 + 3 + 4 + 5])
+    assert int(full[3]) == 10 and int(early[3]) == 5  # the longest episode, not the limit
+    capped = scan_while_alive(step, init, 2, lambda c: c[1], xs=xs)
+    np.testing.assert_array_equal(capped[2], [1 + 2, 1, 1 + 2])
 
 
 def test_episode_window_keeps_the_last_w_outcomes():

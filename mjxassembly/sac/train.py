@@ -453,6 +453,27 @@ EPOCH_SCOPES = ("act", "env_step", "insert", "bookkeeping", "sample", "critic_up
 the chunk is split by, ``benchmarks/sac_vs_brax.py --trace``)."""
 
 
+def scan_while_alive(step: Callable[[Any, Any], Any], carry: Any, length: int,
+                     alive: Callable[[Any], jax.Array], xs: Any = None) -> Any:
+    """``carry`` after ``step(carry, x)`` applied for ``t = 0 .. length - 1`` (``x`` is
+    ``xs[t]``, or None), stopping early once ``alive(carry)`` (a per-env mask) is zero for
+    every env: `jax.lax.scan` without outputs, for evaluation rollouts whose step only changes
+    what an alive env records. The result equals the full scan's whenever ``step`` leaves the
+    recorded values of dead envs alone (an episode shorter than the limit then costs its own
+    length, not ``length``). A `jax.lax.while_loop`, so not reverse-differentiable."""
+
+    def cond(c):
+        t, inner = c
+        return (t < length) & jnp.any(alive(inner) > 0)
+
+    def body(c):
+        t, inner = c
+        x = None if xs is None else jax.tree.map(lambda a: a[t], xs)
+        return t + 1, step(inner, x)
+
+    return jax.lax.while_loop(cond, body, (jnp.asarray(0, jnp.int32), carry))[1]
+
+
 class Trainer:
     """The compiled pieces of SAC for one (env, config, hook); reused across seeds.
 
@@ -826,7 +847,7 @@ class Trainer:
 
     def _evaluate(self, actor_params: Params, key: jax.Array, extra: Any = ()) -> dict:
         """Deterministic policy (tanh of the mean) on ``num_eval_envs`` fresh episodes of at
-        most ``episode_length`` steps (started by the hook's ``eval_reset`` with ``extra``, if
+        most ``episode_length`` steps (the loop ends when every episode has; started by the hook's ``eval_reset`` with ``extra``, if
         it has one); returns the mean return, length and success rate."""
         c = self.config
         keys = jax.random.split(key, c.num_eval_envs)
@@ -842,11 +863,12 @@ class Trainer:
             if self.has_success:
                 success = jnp.where(alive > 0, (state.metrics["success"] > 0), success)
             alive = alive * (1.0 - (state.done > 0))
-            return (state, alive, ret, length, success), None
+            return state, alive, ret, length, success
 
         ones = jnp.ones((c.num_eval_envs,), jnp.float32)
         init = (state, ones, 0.0 * ones, 0.0 * ones, jnp.zeros((c.num_eval_envs,), bool))
-        (_, _, ret, length, success), _ = jax.lax.scan(step, init, None, length=c.episode_length)
+        _, _, ret, length, success = scan_while_alive(step, init, c.episode_length,
+                                                      lambda carry: carry[1])
         out = {
             "eval/episode_reward": jnp.mean(ret),
             "eval/episode_reward_std": jnp.std(ret),
