@@ -80,12 +80,17 @@ def reach(rows, threshold: float = THRESHOLD, window: int = 100, policy_from: in
 
 
 def summarise(results: dict) -> dict:
-    """Per size: seeds run, seeds that reached 30 %, and mean / std (sample, n-1; 0 for one
-    seed) of episodes and minutes over those."""
+    """Per size: seeds run, seeds that reached 30 %, seeds that did not within their
+    ``--steps`` (``not_reached``), seeds cut by the time budget before reaching it (``cut``:
+    censored, not a failure to learn), and mean / std (sample, n-1; 0 for one seed) of
+    episodes and minutes over the seeds that reached it."""
     table = {}
     for size, per_seed in results.items():
         hit = [r for r in per_seed.values() if r["episodes_to_30"] is not None]
-        entry = {"seeds": len(per_seed), "reached": len(hit)}
+        cut = sum(1 for r in per_seed.values()
+                  if r["episodes_to_30"] is None and r.get("stopped_by_time_budget"))
+        entry = {"seeds": len(per_seed), "reached": len(hit),
+                 "not_reached": len(per_seed) - len(hit) - cut, "cut": cut}
         for k in ("episodes_to_30", "minutes_to_30"):
             vals = [r[k] for r in hit]
             entry[k] = (statistics.fmean(vals), statistics.stdev(vals) if len(vals) > 1 else 0.0) if vals else None
@@ -218,12 +223,14 @@ def main(argv=None) -> int:
             table = summarise(results)
             results_path.write_text(json.dumps({"runs": results, "table": table}, indent=2))
     table = summarise(results)
-    print(f"{'size':>12} {'seeds':>5} {'reached':>7} {'episodes to 30 %':>18} {'minutes to 30 %':>16} "
-          f"{'thesis episodes':>16} {'thesis min':>12}")
+    print(f"{'size':>12} {'seeds':>5} {'reached':>7} {'not':>4} {'cut':>4} {'episodes to 30 %':>18} "
+          f"{'minutes to 30 %':>16} {'thesis episodes':>16} {'thesis min':>12}   (not: not reached "
+          "within --steps; cut: stopped by the time budget before reaching it)")
     fmt = lambda v, f: "-" if v is None else f"{v[0]:{f}} +- {v[1]:{f}}"  # noqa: E731
     for size, e in table.items():
         th = THESIS_TABLE_4_1.get(size)
-        print(f"{size:>12} {e['seeds']:>5} {e['reached']:>7} {fmt(e['episodes_to_30'], '.0f'):>18} "
+        print(f"{size:>12} {e['seeds']:>5} {e['reached']:>7} {e.get('not_reached', '-'):>4} "
+              f"{e.get('cut', '-'):>4} {fmt(e['episodes_to_30'], '.0f'):>18} "
               f"{fmt(e['minutes_to_30'], '.2f'):>16} {fmt(th[:2] if th else None, '.0f'):>16} "
               f"{fmt(th[2:] if th else None, '.2f'):>12}")
     print(plot(out, table))

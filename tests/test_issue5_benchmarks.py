@@ -118,10 +118,13 @@ def test_network_size_parsing_reach_and_seed_statistics():
     assert network_sizes.reach(scripted, policy_from=20000)["episodes_to_30"] is None
     runs = {"400x300": {"0": {"episodes_to_30": 2000.0, "minutes_to_30": 2.0},
                         "1": {"episodes_to_30": 3000.0, "minutes_to_30": 4.0},
-                        "2": {"episodes_to_30": None, "minutes_to_30": None}}}
+                        "2": {"episodes_to_30": None, "minutes_to_30": None},
+                        "3": {"episodes_to_30": None, "minutes_to_30": None,
+                              "stopped_by_time_budget": True}}}
     t = network_sizes.summarise(runs)["400x300"]
     # Mean of 2000, 3000 = 2500; sample std = sqrt(((-500)^2 + 500^2) / 1) = 707.1.
-    assert (t["seeds"], t["reached"]) == (3, 2)
+    # Seed 3 was cut by the time budget: censored, not counted as a seed that failed to learn.
+    assert (t["seeds"], t["reached"], t["not_reached"], t["cut"]) == (4, 2, 1, 1)
     assert t["episodes_to_30"] == pytest.approx((2500.0, 707.10678))
     assert t["minutes_to_30"] == pytest.approx((3.0, 1.41421356))
 
