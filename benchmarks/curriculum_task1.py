@@ -16,7 +16,11 @@ Task 1's final stage from the start (thesis Fig. 29: about 0 % after 80,000 epis
     python benchmarks/curriculum_task1.py --quick --out /tmp/task1   # CPU smoke test
 
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
-cleanly after the last chunk that fits and writes what exists. Writes, per mode
+cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint
+(it is sized for one GPU call). A run longer than one sitting goes through ``train.py``, which
+trains the same program step for step (checked against this script's run to 488k env steps)
+and resumes exactly: ``python train.py --task task1 --scripted-explore 0.5 --steps 1200000
+--checkpoint-interval 40000 --run-dir DIR``, later ``python train.py --resume DIR``. Writes, per mode
 (``curriculum`` / ``no_curriculum``), ``<out>/<mode>.csv`` (one row per chunk, with
 ``wall_seconds``) and ``<out>/<mode>.json`` (summary, stage entries, curriculum events), and
 ``<out>/task1_curriculum.png``: success rate over the last 100 episodes vs episodes with the
