@@ -9,14 +9,25 @@ rate over the last 100 episodes is drawn against episodes, one line per version,
 thesis (R1 unstable, R2 stuck near 0.55, R3 towards 1.0).
 
     python benchmarks/reward_versions.py --rewards r1 r2 r3 --steps 1000000 --out runs/rewards
+    python benchmarks/reward_versions.py --rewards r1 r2 r3 --seeds 0 1 2 --steps 40000 \
+        --scripted-explore 0.5 --out DIR   # CPU, one process per reward side by side
 
 Each version compiles its own training program (about 150 s on an H100), so on one GPU call
 of ~8 minutes run one version per call (``--rewards r3``) and merge with ``--plot-only``:
 
     python benchmarks/reward_versions.py --plot-only --out runs/rewards
 
-Writes ``<out>/<reward>.csv`` (the training log), ``<out>/results.json`` (per version: final
-success rate, episodes, wall and compile time, device) and ``<out>/reward_versions.png``.
+Writes ``<out>/<reward>_s<seed>.csv`` (the training log; ``<reward>.csv`` from before
+``--seeds`` is read as seed 0), ``<out>/results.json`` (per version and seed,
+``"<reward>_s<seed>"``: final success rate, episodes, the deterministic evaluation's success
+and episode length, the critics' mean Q, wall and compile time, device) and
+``<out>/reward_versions.png``: success rate over the last 100 episodes against episodes (one
+line per seed, one colour per version) and the evaluation's episode length against episodes.
+The second panel tells a policy that ends episodes early by success or failure from one that
+runs into the 100-step limit: R1 pays up to 2 per step (``installation_task.reward_r1``)
+and only about 13 for the success that ends the episode, so with the discount 0.99 staying
+near a connector without touching it for 100 steps is worth about 120, a success after 10
+steps about 29; R1's optimum is to hover, and its episodes run to the limit.
 """
 
 from __future__ import annotations
@@ -29,7 +40,7 @@ from pathlib import Path
 import sac_run
 
 
-def run(reward: str, args) -> dict:
+def run(reward: str, seed: int, args) -> dict:
     import jax
 
     from mjxassembly import report
@@ -44,11 +55,11 @@ def run(reward: str, args) -> dict:
     vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
-        args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        args.steps, args.num_envs, gpu, seed=seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size, reports=50, network=args.network,
         scripted_fraction=args.scripted_explore)
     out = Path(args.out)
-    csv = out / f"{reward}.csv"
+    csv = out / f"{reward}_s{seed}.csv"
     if csv.exists():
         csv.unlink()
     sink = report.CSVSink(csv)
@@ -57,13 +68,30 @@ def run(reward: str, args) -> dict:
     return {
         "reward": reward, "device": sac_run.device_name(), "shaping_target": args.shaping_target,
         "connector_order": args.connector_order, "network": args.network,
-        "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": args.seed,
+        "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": seed,
+        "scripted_fraction": config.scripted_fraction,
         "episodes": metrics.get("training/episodes"),
         "success_rate_last_100": metrics.get("training/success_rate"),
         "eval_success_rate": metrics.get("eval/success_rate"),
+        "eval_episode_length": metrics.get("eval/episode_length"),
+        "mean_q": metrics.get("training/q"),
         "wall_seconds": time.perf_counter() - t0, "compile_seconds": metrics["compile_seconds"],
         "steps_per_second": metrics["steps_per_second"],
     }
+
+
+def csv_paths(out: Path, reward: str) -> list[tuple[int, Path]]:
+    """``(seed, path)`` of the training logs of ``reward`` in ``out``, by seed; a legacy
+    ``<reward>.csv`` (written before ``--seeds``) counts as seed 0 unless ``_s0`` exists."""
+    found = {}
+    for path in out.glob(f"{reward}_s*.csv"):
+        tail = path.stem[len(reward) + 2:]
+        if tail.isdigit():
+            found[int(tail)] = path
+    legacy = out / f"{reward}.csv"
+    if legacy.exists() and 0 not in found:
+        found[0] = legacy
+    return sorted(found.items())
 
 
 def plot(out: Path) -> Path:
@@ -74,17 +102,26 @@ def plot(out: Path) -> Path:
 
     from mjxassembly import report
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for reward in ("r1", "r2", "r3"):
-        path = out / f"{reward}.csv"
-        if path.exists():
+    fig, (ax, ax_len) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for i, reward in enumerate(("r1", "r2", "r3")):
+        for j, (seed, path) in enumerate(csv_paths(out, reward)):
             data = report.read_csv(path)
-            ax.plot(data["training/episodes"], data["training/success_rate"], label=reward.upper())
+            label = reward.upper() if j == 0 else None
+            ax.plot(data["training/episodes"], data["training/success_rate"], color=f"C{i}",
+                    alpha=0.85, label=label)
+            if "eval/episode_length" in data:
+                ax_len.plot(data["training/episodes"], data["eval/episode_length"], ".-",
+                            color=f"C{i}", alpha=0.85, label=label)
     ax.set_xlabel("episodes")
     ax.set_ylabel("success rate (last 100 episodes)")
-    ax.set_title("Rewards on the fixed setting of Sec. 4.1 (tool at [0.06, 0.03, 0] m)")
+    ax.set_title("Rewards on the fixed setting of Sec. 4.1, one line per seed")
     ax.grid(alpha=0.3)
     ax.legend()
+    ax_len.set_xlabel("episodes")
+    ax_len.set_ylabel("evaluation episode length (steps, limit 100)")
+    ax_len.set_title("Deterministic evaluation")
+    ax_len.grid(alpha=0.3)
+    ax_len.legend()
     fig.tight_layout()
     fig.savefig(out / "reward_versions.png", dpi=120)
     plt.close(fig)
@@ -97,7 +134,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=1_000_000,
                    help="env steps per reward version (rounded up to whole chunks)")
     sac_run.add_training_arguments(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", nargs="+", type=int, default=[0])
     p.add_argument("--out", default="runs/reward_versions", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
     args = p.parse_args(argv)
@@ -107,12 +144,13 @@ def main(argv=None) -> int:
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     if not args.plot_only:
         for reward in args.rewards:
-            results[reward] = run(reward, args)
-            results_path.write_text(json.dumps(results, indent=2))
-            r = results[reward]
-            print(f"{reward}: success {r['success_rate_last_100']:.3f} (eval {r['eval_success_rate']}) "
-                  f"after {r['episodes']:.0f} episodes, {r['wall_seconds']:.0f} s "
-                  f"(compile {r['compile_seconds']:.0f} s), {r['steps_per_second']:.0f} steps/s")
+            for seed in args.seeds:
+                r = results[f"{reward}_s{seed}"] = run(reward, seed, args)
+                results_path.write_text(json.dumps(results, indent=2))
+                print(f"{reward} seed {seed}: success {r['success_rate_last_100']:.3f} (eval "
+                      f"{r['eval_success_rate']}, eval length {r['eval_episode_length']}) after "
+                      f"{r['episodes']:.0f} episodes, mean Q {r['mean_q']}, {r['wall_seconds']:.0f} s "
+                      f"(compile {r['compile_seconds']:.0f} s), {r['steps_per_second']:.0f} steps/s")
     print(plot(out))
     return 0
 

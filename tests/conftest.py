@@ -24,9 +24,16 @@ set_cpu_flags(extra=("--xla_backend_optimization_level=0",))
 def _free_compiled_programs():
     """After each test file (its module-scoped fixtures torn down first), drop JAX's compiled
     programs and trace caches: no later file reuses them (each builds its own envs), and kept
-    they made a test process grow by about 0.2 GB per file, to 6.3 GB across the two workers."""
+    they made a test process grow by about 0.2 GB per file, to 6.3 GB across the two workers.
+    The library's own caches of compiled trainers and evaluation rollouts hold envs of the
+    file that made them (their keys), so they go too."""
     yield
     import jax
 
+    from mjxassembly import runs
+    from mjxassembly.sac.train import _cached_trainer
+
+    runs._episode_fn.cache_clear()
+    _cached_trainer.cache_clear()
     jax.clear_caches()
     gc.collect()

@@ -1,5 +1,5 @@
 """Pure helpers of the issue-5 training benchmarks (benchmarks/sac_run.py, curriculum_task1.py,
-network_sizes.py): run-length rounding, threshold crossings, seed statistics, stage entries."""
+network_sizes.py, reward_versions.py): run-length rounding, threshold crossings, seed statistics, stage entries."""
 
 import math
 
@@ -10,6 +10,7 @@ from script_modules import load
 sac_run = load("benchmarks/sac_run.py")
 curriculum_task1 = load("benchmarks/curriculum_task1.py")
 network_sizes = load("benchmarks/network_sizes.py")
+reward_versions = load("benchmarks/reward_versions.py")
 
 
 def test_sac_config_rounds_the_run_up_to_whole_chunks():
@@ -166,3 +167,21 @@ def test_scripted_success_table_and_its_argument_errors(capsys):
         with pytest.raises(SystemExit):
             scripted_success.main(argv)
         assert message in capsys.readouterr().err
+
+
+def test_reward_versions_finds_each_seeds_log_and_plots_them(tmp_path):
+    from mjxassembly import report
+
+    for name in ("r1.csv", "r1_s1.csv", "r2_s0.csv", "r2_s2.csv", "r3_s0.csv", "r3_best.csv"):
+        sink = report.CSVSink(tmp_path / name)
+        for step in (1000, 2000):
+            sink(step, {"training/episodes": step / 50, "training/success_rate": 0.5,
+                        "eval/episode_length": 100.0})
+    # the legacy r1.csv is seed 0; an unrelated r3_best.csv is no seed's log
+    assert [s for s, _ in reward_versions.csv_paths(tmp_path, "r1")] == [0, 1]
+    assert reward_versions.csv_paths(tmp_path, "r2") == [(0, tmp_path / "r2_s0.csv"),
+                                                          (2, tmp_path / "r2_s2.csv")]
+    assert [s for s, _ in reward_versions.csv_paths(tmp_path, "r3")] == [0]
+    (tmp_path / "r1_s0.csv").write_bytes((tmp_path / "r1.csv").read_bytes())
+    assert reward_versions.csv_paths(tmp_path, "r1")[0] == (0, tmp_path / "r1_s0.csv")
+    assert reward_versions.plot(tmp_path).stat().st_size > 10_000
