@@ -99,6 +99,7 @@ def plot(out: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from mjxassembly import report
 
@@ -110,7 +111,9 @@ def plot(out: Path) -> Path:
             ax.plot(data["training/episodes"], data["training/success_rate"], color=f"C{i}",
                     alpha=0.85, label=label)
             if "eval/episode_length" in data:
-                ax_len.plot(data["training/episodes"], data["eval/episode_length"], ".-",
+                length = np.asarray(data["eval/episode_length"], float)
+                rows = np.isfinite(length)  # evaluated chunks only
+                ax_len.plot(np.asarray(data["training/episodes"], float)[rows], length[rows], ".-",
                             color=f"C{i}", alpha=0.85, label=label)
     ax.set_xlabel("episodes")
     ax.set_ylabel("success rate (last 100 episodes)")
@@ -141,11 +144,13 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"
-    results = json.loads(results_path.read_text()) if results_path.exists() else {}
     if not args.plot_only:
         for reward in args.rewards:
             for seed in args.seeds:
-                r = results[f"{reward}_s{seed}"] = run(reward, seed, args)
+                r = run(reward, seed, args)
+                # read again right before writing: processes side by side share the file
+                results = json.loads(results_path.read_text()) if results_path.exists() else {}
+                results[f"{reward}_s{seed}"] = r
                 results_path.write_text(json.dumps(results, indent=2))
                 print(f"{reward} seed {seed}: success {r['success_rate_last_100']:.3f} (eval "
                       f"{r['eval_success_rate']}, eval length {r['eval_episode_length']}) after "
