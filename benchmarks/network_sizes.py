@@ -229,8 +229,8 @@ def main(argv=None) -> int:
     fmt = lambda v, f: "-" if v is None else f"{v[0]:{f}} +- {v[1]:{f}}"  # noqa: E731
     for size, e in table.items():
         th = THESIS_TABLE_4_1.get(size)
-        print(f"{size:>12} {e['seeds']:>5} {e['reached']:>7} {e.get('not_reached', '-'):>4} "
-              f"{e.get('cut', '-'):>4} {fmt(e['episodes_to_30'], '.0f'):>18} "
+        print(f"{size:>12} {e['seeds']:>5} {e['reached']:>7} {e['not_reached']:>4} {e['cut']:>4} "
+              f"{fmt(e['episodes_to_30'], '.0f'):>18} "
               f"{fmt(e['minutes_to_30'], '.2f'):>16} {fmt(th[:2] if th else None, '.0f'):>16} "
               f"{fmt(th[2:] if th else None, '.2f'):>12}")
     print(plot(out, table))

@@ -24,10 +24,7 @@ and episode length, the critics' mean Q, wall and compile time, device) and
 ``<out>/reward_versions.png``: success rate over the last 100 episodes against episodes (one
 line per seed, one colour per version) and the evaluation's episode length against episodes.
 The second panel tells a policy that ends episodes early by success or failure from one that
-runs into the 100-step limit: R1 pays up to 2 per step (``installation_task.reward_r1``)
-and only about 13 for the success that ends the episode, so with the discount 0.99 staying
-near a connector without touching it for 100 steps is worth about 120, a success after 10
-steps about 29; R1's optimum is to hover, and its episodes run to the limit.
+runs into the 100-step limit, as R1's does (why: ``installation_task.reward_r1``).
 """
 
 from __future__ import annotations
@@ -95,6 +92,17 @@ def csv_paths(out: Path, reward: str) -> list[tuple[int, Path]]:
 
 
 def plot(out: Path) -> Path:
+    """Draws :func:`figure` from the logs in ``out`` into ``<out>/reward_versions.png``."""
+    import matplotlib.pyplot as plt
+
+    fig = figure(out)
+    fig.savefig(out / "reward_versions.png", dpi=120)
+    plt.close(fig)
+    return out / "reward_versions.png"
+
+
+def figure(out: Path):
+    """The two panels of the logs in ``out`` (one line per seed and version in each)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -126,9 +134,7 @@ def plot(out: Path) -> Path:
     ax_len.grid(alpha=0.3)
     ax_len.legend()
     fig.tight_layout()
-    fig.savefig(out / "reward_versions.png", dpi=120)
-    plt.close(fig)
-    return out / "reward_versions.png"
+    return fig
 
 
 def main(argv=None) -> int:

@@ -1,5 +1,6 @@
 """Pure helpers of the issue-5 training benchmarks (benchmarks/sac_run.py, curriculum_task1.py,
-network_sizes.py, reward_versions.py): run-length rounding, threshold crossings, seed statistics, stage entries."""
+network_sizes.py, reward_versions.py): run-length rounding, threshold crossings, seed
+statistics, stage entries, log discovery."""
 
 import math
 
@@ -184,4 +185,12 @@ def test_reward_versions_finds_each_seeds_log_and_plots_them(tmp_path):
     assert [s for s, _ in reward_versions.csv_paths(tmp_path, "r3")] == [0]
     (tmp_path / "r1_s0.csv").write_bytes((tmp_path / "r1.csv").read_bytes())
     assert reward_versions.csv_paths(tmp_path, "r1")[0] == (0, tmp_path / "r1_s0.csv")
-    assert reward_versions.plot(tmp_path).stat().st_size > 10_000
+    # one line per log in each panel: r1 s0 (now the _s0 file), r1 s1, r2 s0, r2 s2, r3 s0
+    import matplotlib.pyplot as plt
+
+    fig = reward_versions.figure(tmp_path)
+    success_ax, length_ax = fig.axes
+    assert len(success_ax.lines) == len(length_ax.lines) == 5
+    plt.close(fig)
+    assert reward_versions.plot(tmp_path) == tmp_path / "reward_versions.png"
+    assert (tmp_path / "reward_versions.png").stat().st_size > 0

@@ -517,6 +517,12 @@ def reward_r1(min_distance, axis_angle, screw_distance, success, failure, cfg: R
     ``+ D_cs`` becomes ``+ (1 - normalize(D_cs))`` because the text says the agent "earn[s] more
     points when it connected the hardware closer to the force point", as R2 does. Range:
     ``[-10, 13]``.
+
+    As printed, R1 rewards not succeeding: the shaping is paid on every step and the success
+    (about 13) ends the episode, so with the discount 0.99 staying near a connector at about
+    1.9 per step for a 100-step limit is worth about 120, a success after 10 steps about 29,
+    after 99 steps 118. SAC learns to hover, and its episodes run to the limit (RESULTS.md,
+    exp. 3).
     """
     shaping = 2.0 - normalize(min_distance, cfg.distance_range) - normalize(axis_angle, cfg.angle_range)
     bonus = cfg.success_bonus + 1.0 - normalize(screw_distance, cfg.screw_distance_range)

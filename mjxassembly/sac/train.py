@@ -847,8 +847,9 @@ class Trainer:
 
     def _evaluate(self, actor_params: Params, key: jax.Array, extra: Any = ()) -> dict:
         """Deterministic policy (tanh of the mean) on ``num_eval_envs`` fresh episodes of at
-        most ``episode_length`` steps (the loop ends when every episode has; started by the hook's ``eval_reset`` with ``extra``, if
-        it has one); returns the mean return, length and success rate."""
+        most ``episode_length`` steps, started by the hook's ``eval_reset`` with ``extra`` (if
+        it has one); the loop ends once every episode has. Returns the mean return, length and
+        success rate."""
         c = self.config
         keys = jax.random.split(key, c.num_eval_envs)
         state = self._hook("eval_reset")(self.env, extra, keys)
