@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="connector the reward's shaping terms refer to: 'nearest' = Eq. 3-9 as "
                         "printed, 'best' (default) = the one with the best shaping term, "
                         "continuous in the state (see InstallationConfig.shaping_target)")
+    p.add_argument("--singularity-penalty", type=float, default=0.0, metavar="W",
+                   help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
+                        "0: off; InstallationConfig.singularity_penalty)")
     p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
                         "observation; 'set' = the 29 connector rows through an order-invariant "

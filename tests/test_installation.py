@@ -514,6 +514,31 @@ def test_r3_running_reward_matches_the_formula(env, fns, variant):
         assert float(reward_nearest[b]) == pytest.approx(rt[np.argmin(dist)], abs=1e-4)
 
 
+def test_singularity_penalty_is_subtracted_from_the_reward(env, fns):
+    # InstallationConfig.singularity_penalty: w clip(1 - sigma_min / onset, 0, 1) off the reward,
+    # sigma_min of UR5e-1's Jacobian at its new servo target (with zero action the start's,
+    # computed here in numpy). The onset is raised to 1 m so the starts (sigma_min about
+    # 0.1-0.3) are inside it; at the default 0.06 they are not.
+    assert task.singularity_penalty(0.03, 0.06, 1.0) == pytest.approx(0.5)
+    assert task.singularity_penalty(0.07, 0.06, 1.0) == 0.0
+    assert task.singularity_penalty(0.0, 0.06, 2.0) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="singularity_penalty"):
+        InstallationConfig(singularity_penalty=-1.0)
+    with pytest.raises(ValueError, match="singularity_onset"):
+        InstallationConfig(singularity_onset=0.005)
+    reset, step = fns
+    penalised = InstallationEnv(dataclasses.replace(env.config, singularity_penalty=2.0,
+                                                    singularity_onset=1.0))
+    state = reset(_keys(), _curricula(hinge_track={}))
+    zero = jnp.zeros((B, 6), jnp.float32)
+    plain, pen = step(state, zero), jax.jit(jax.vmap(penalised.step))(state, zero)
+    q = np.asarray(state.task.episode.q_cmd)
+    for b in range(B):
+        sigma = _sigma_min(env.chain1, q[b, :6])
+        assert 0.05 < sigma < 1.0
+        assert float(plain.reward[b] - pen.reward[b]) == pytest.approx(2.0 * (1 - sigma), abs=1e-4)
+
+
 def test_best_shaping_target_keeps_r3_rising_towards_the_connector(env, fns):
     # Sec. 4.1's fixed setting: the tool 0.06 / 0.03 m from the ramp, four connectors on two
     # faces of an edge equally near. Eq. 3-9's nearest connector switches to one 90 deg from

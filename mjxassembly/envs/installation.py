@@ -146,6 +146,23 @@ class InstallationConfig:
     still pays most. Success is unaffected: any connector within ``success_distance``. What it
     does to learning is in benchmarks/RESULTS.md ("Seed dependence"): it did not make the fixed
     setting's failing seeds learn."""
+    singularity_penalty: float = 0.0
+    """Weight ``w`` of a per-step penalty for UR5e-1 near a singularity, subtracted from the
+    reward (not the thesis: 0, off, by default): ``w clip(1 - sigma_min / singularity_onset,
+    0, 1)`` with ``sigma_min`` the smallest singular value of UR5e-1's Jacobian at its new
+    servo target, the one the next step's velocity IK checks against ``IKConfig
+    .min_singular_value`` (0.01, below which the episode ends in ``NO_IK``). Why: in Task 1's
+    last stage the remaining ``NO_IK`` endings (about 2 % of episodes, benchmarks/RESULTS.md,
+    "the remaining IK failures") come 5-28 steps after a start with sigma_min 0.035-0.12, as
+    the elbow folds on the approach to the ramp; the terminal failure is the only signal of
+    that, and it comes in a few percent of episodes. The penalty gives the critic the gradient
+    on every step inside ``singularity_onset``. At the default onset and ``w = 1`` it costs
+    0.83 a step at sigma_min = 0.01, against R3's shaping of up to about 2 a step."""
+    singularity_onset: float = 0.06
+    """``sigma_min`` (m) below which :attr:`singularity_penalty` starts (it must exceed
+    ``IKConfig.min_singular_value``, 0.01). Measured on Task 1's last stage with the scripted
+    approach (RESULTS.md, eleventh session): starts at sigma_min 0.03-0.05 ended in ``NO_IK``
+    in 4 of 12 episodes, at 0.05-0.1 in 5 of 49, at 0.1 and above in 3 of 96."""
     engine: str | None = None
     """Physics engine ``"mjx"`` or ``"c"``; None: MJX on a GPU, C otherwise."""
     window_mm: tuple[float, float] = (850.0, 600.0)
@@ -326,6 +343,13 @@ class InstallationConfig:
         if self.shaping_target not in SHAPING_TARGETS:
             raise ValueError(
                 f"shaping_target must be one of {SHAPING_TARGETS}, got {self.shaping_target!r}")
+        if not (isinstance(self.singularity_penalty, (int, float))
+                and math.isfinite(self.singularity_penalty) and self.singularity_penalty >= 0):
+            raise ValueError("InstallationConfig.singularity_penalty must be a number >= 0, "
+                             f"got {self.singularity_penalty!r}")
+        if not (isinstance(self.singularity_onset, (int, float)) and self.singularity_onset > 0.01):
+            raise ValueError("InstallationConfig.singularity_onset must be > 0.01 m (the step's "
+                             f"singular-value threshold), got {self.singularity_onset!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
 
@@ -1338,6 +1362,10 @@ class InstallationEnv(Env):
                 diverged, collision, cup_crash, no_ik, success, step_n, cfg.max_steps)
             failure = (cause != FailureCause.NONE) & (cause != FailureCause.TIMEOUT)
             reward = self._reward(terms, success, failure, step_n, action, q1_new - q1)
+            if cfg.singularity_penalty > 0:
+                sigma1 = jnp.linalg.svd(kinematics.jacobian(self.chain1, q1_new), compute_uv=False)
+                reward = reward - task.singularity_penalty(
+                    sigma1[-1], cfg.singularity_onset, cfg.singularity_penalty)
             reward = jnp.where(diverged, 0.0, reward)
             ret = ep.ret + reward
 

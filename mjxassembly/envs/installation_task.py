@@ -582,6 +582,13 @@ def reward_r3(min_distance, axis_angle, screw_distance, success, failure, steps_
     )
 
 
+def singularity_penalty(sigma_min, onset, weight):
+    """``weight * clip(1 - sigma_min / onset, 0, 1)``: 0 at and above ``onset``, rising linearly
+    to ``weight`` at a singular Jacobian (``InstallationConfig.singularity_penalty``; not in
+    the thesis). Scalars; returns []."""
+    return weight * jnp.clip(1.0 - sigma_min / onset, 0.0, 1.0)
+
+
 # --------------------------------------------------------------------------------------------
 # Termination (Sec. 3.4.5)
 # --------------------------------------------------------------------------------------------
