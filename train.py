@@ -4,6 +4,8 @@
     python train.py --task task2 --steps 5000000
     python train.py --env pendulum          # Pendulum-v1 swing-up, 20k steps
     python train.py --resume runs/task1-20261213-2210
+    python train.py --fork runs/task1-20261213-2210 --fork-step 280000 --run-dir runs/t1-pen \
+        --singularity-penalty 1.0          # branch a run at a checkpoint with another reward
 
 The run dir gets config.json, metrics.csv, TensorBoard logs (tb/), Orbax checkpoints
 (checkpoints/) and, at the end, the thesis's training plots (success rate per 100 episodes, mean
@@ -31,6 +33,69 @@ from mjxassembly import report, sharding
 from mjxassembly.sac import SACConfig, presets, train
 from mjxassembly.sac.train import SPLIT_FIELDS
 
+FORK_FLAGS = ("reward", "shaping_target", "singularity_penalty")
+"""Flags a ``--fork`` may change: the installation reward's, which leave the training state's
+structure (networks, buffer, env states) as it is."""
+
+_FORK_OWN = {"fork", "fork_step", "run_dir", "steps", "devices", "no_plots"}
+"""Flags of the fork itself, not of the run it continues."""
+
+
+def _given_flags(argv) -> set[str]:
+    """Destinations of the flags given explicitly in ``argv`` (not left at their defaults)."""
+    p = _parser()
+    unset = object()
+    p.set_defaults(**{a.dest: unset for a in p._actions if a.dest != "help"})
+    return {k for k, v in vars(p.parse_args(argv)).items() if v is not unset}
+
+
+def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> int:
+    """Make ``run_dir`` a copy of the run in ``source`` at its checkpoint ``step`` (None: the
+    newest), with the `FORK_FLAGS` in ``overrides`` changed; ``train.py --resume run_dir``
+    then continues from there. Copies the checkpoint, ``metrics.csv`` and the curriculum
+    events (the resume drops their rows after ``step``) and writes ``config.json`` with
+    ``"forked_from"``. Returns the step. Raises SystemExit with the reason on a bad request."""
+    import shutil
+
+    from mjxassembly.memory import SACCheckpointer
+
+    bad = sorted(set(overrides) - set(FORK_FLAGS))
+    if bad:
+        raise SystemExit(
+            f"--fork: {', '.join('--' + b.replace('_', '-') for b in bad)} cannot change in a fork "
+            f"(it changes the training state or its meaning); a fork may change "
+            f"{', '.join('--' + f.replace('_', '-') for f in FORK_FLAGS)}. Start a new run instead.")
+    config_path = source / "config.json"
+    if not config_path.is_file():
+        raise SystemExit(f"--fork {source}: no config.json there (not a run dir)")
+    saved = json.loads(config_path.read_text())
+    if overrides and saved["args"].get("env") != "installation":
+        raise SystemExit(f"--fork {source}: the reward flags need an installation run, not "
+                         f"--env {saved['args'].get('env')}")
+    ckpt = SACCheckpointer(source / "checkpoints")
+    steps = ckpt.all_steps()
+    ckpt.close()
+    if not steps:
+        raise SystemExit(f"--fork {source}: no checkpoint in {source / 'checkpoints'}")
+    step = max(steps) if step is None else step
+    if step not in steps:
+        raise SystemExit(f"--fork-step {step}: {source} holds checkpoints at env steps "
+                         f"{', '.join(map(str, sorted(steps)))}")
+    if (run_dir / "config.json").exists() or (run_dir / "checkpoints").exists():
+        raise SystemExit(f"--fork: the run dir {run_dir} already holds a run; pick a new one")
+    (run_dir / "checkpoints").mkdir(parents=True)
+    shutil.copytree(source / "checkpoints" / str(step), run_dir / "checkpoints" / str(step))
+    for name in ("metrics.csv", "curriculum_events.json"):
+        if (source / name).is_file():
+            shutil.copy2(source / name, run_dir / name)
+    record = dict(saved)
+    record["args"] = {**saved["args"], **overrides}
+    record["forked_from"] = {"run_dir": str(source), "env_steps": step, "changed": overrides,
+                             **({"earlier": saved["forked_from"]} if "forked_from" in saved else {})}
+    (run_dir / "config.json").write_text(json.dumps(record, indent=2))
+    return step
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -42,6 +107,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="total env steps (installation 1e6, pendulum 2e4)")
     p.add_argument("--run-dir", help="output dir (default runs/<task>-<date>-<time>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
+    p.add_argument("--fork", metavar="DIR",
+                   help="start a new run (--run-dir) from a checkpoint of the run in DIR, with "
+                        "the reward flags given here changed (the rest as DIR's run): "
+                        + ", ".join("--" + f.replace("_", "-") for f in FORK_FLAGS))
+    p.add_argument("--fork-step", type=int, metavar="S",
+                   help="env step of DIR's checkpoint to fork from (default: its newest)")
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
     p.add_argument("--num-envs", type=int, help="parallel envs (installation: 64 GPU / 8 CPU)")
     p.add_argument("--grad-updates", type=int,
@@ -231,6 +302,15 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax's per-save chatter
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"
+    if args.fork is not None:
+        if args.resume is not None or args.run_dir is None:
+            raise SystemExit("--fork needs --run-dir NEW (a new dir) and no --resume")
+        given = _given_flags(argv if argv is not None else sys.argv[1:]) - _FORK_OWN
+        step = fork_run(Path(args.fork), Path(args.run_dir), args.fork_step,
+                        {k: getattr(args, k) for k in given})
+        logging.getLogger(__name__).info("forked %s at env step %d into %s", args.fork, step,
+                                         args.run_dir)
+        args.resume = args.run_dir
     resume = args.resume is not None
     devices = args.devices  # a resumed run may use another device count
     if resume:
@@ -246,7 +326,8 @@ def main(argv=None) -> int:
         defaults = vars(_parser().parse_args([]))
         # Flags an older run did not have take the values it trained with, not today's defaults.
         args = argparse.Namespace(**{**defaults, **upgrade_args(saved["args"]), "steps": steps,
-                                     "resume": str(run_dir), "devices": devices})
+                                     "resume": str(run_dir), "devices": devices,
+                                     "fork": None, "fork_step": None})
         sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})
     else:
         name = "pendulum" if args.env == "pendulum" else args.task
@@ -267,6 +348,8 @@ def main(argv=None) -> int:
         "devices": devices,
         "command": " ".join(sys.argv),
     }
+    if resume and "forked_from" in saved:
+        record["forked_from"] = saved["forked_from"]
     (run_dir / "config.json").write_text(json.dumps(record, indent=2))
 
     csv_path = run_dir / "metrics.csv"

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import pytest
 from script_modules import load
 
@@ -165,3 +166,48 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
         presets.sac_config(presets.INSTALLATION, "cpu", 4000, hiden_sizes=(64,))
     with pytest.raises(ValueError, match="'gpu' or 'cpu'"):
         presets.sac_config(presets.INSTALLATION, "tpu", 4000)
+
+
+def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
+    # train.py --fork SRC --fork-step S --run-dir NEW: NEW starts from SRC's checkpoint S. With
+    # no flag changed, forking at 200 and training to 400 gives SRC's own 400-step actor
+    # bitwise (the resume is exact); a flag that would change the training state is refused.
+    import numpy as np
+
+    from mjxassembly.memory import SACCheckpointer
+
+    src, new = tmp_path / "src", tmp_path / "new"
+    common = ["--env", "pendulum", "--num-envs", "4", "--learning-starts", "100",
+              "--eval-interval", "200", "--checkpoint-interval", "200", "--no-plots"]
+    assert train_script.main(common + ["--steps", "400", "--run-dir", str(src)]) == 0
+    with pytest.raises(SystemExit, match="--hidden cannot change in a fork"):
+        train_script.main(["--fork", str(src), "--run-dir", str(tmp_path / "x"), "--hidden", "8"])
+    with pytest.raises(SystemExit, match="need an installation run"):
+        train_script.main(["--fork", str(src), "--run-dir", str(tmp_path / "x"),
+                           "--singularity-penalty", "1"])
+    with pytest.raises(SystemExit, match="holds checkpoints at env steps 200, 400"):
+        train_script.main(["--fork", str(src), "--fork-step", "300", "--run-dir", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()
+    assert train_script.main(["--fork", str(src), "--fork-step", "200", "--run-dir", str(new),
+                              "--steps", "400", "--no-plots"]) == 0
+    record = json.loads((new / "config.json").read_text())
+    assert record["forked_from"] == {"run_dir": str(src), "env_steps": 200, "changed": {}}
+    assert report.read_csv(new / "metrics.csv")["step"] == report.read_csv(src / "metrics.csv")["step"]
+    actors = []
+    for run in (src, new):
+        ckpt = SACCheckpointer(run / "checkpoints")
+        actors.append(ckpt.restore_parts((("actor_params",),), step=400)[1]["actor_params"])
+        ckpt.close()
+    leaves = [jax.tree.leaves(a) for a in actors]
+    assert len(leaves[0]) > 0
+    for a, b in zip(*leaves):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(SystemExit, match="already holds a run"):
+        train_script.main(["--fork", str(src), "--run-dir", str(new)])
+
+
+def test_fork_may_change_the_reward_flags_of_an_installation_run():
+    given = train_script._given_flags(["--fork", "a", "--run-dir", "b", "--singularity-penalty", "0.5",
+                                       "--reward", "r2", "--steps", "10"])
+    assert given - train_script._FORK_OWN == {"singularity_penalty", "reward"}
+    assert given - train_script._FORK_OWN <= set(train_script.FORK_FLAGS)
