@@ -326,8 +326,7 @@ def main(argv=None) -> int:
         defaults = vars(_parser().parse_args([]))
         # Flags an older run did not have take the values it trained with, not today's defaults.
         args = argparse.Namespace(**{**defaults, **upgrade_args(saved["args"]), "steps": steps,
-                                     "resume": str(run_dir), "devices": devices,
-                                     "fork": None, "fork_step": None})
+                                     "resume": str(run_dir), "devices": devices})
         sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})
     else:
         name = "pendulum" if args.env == "pendulum" else args.task

@@ -56,7 +56,7 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None):
         observation=args.get("observation", "task"),
         frame=args.get("frame", "world"),
         shaping_target=args["shaping_target"],
-        singularity_penalty=args.get("singularity_penalty") or 0.0,
+        singularity_penalty=args.get("singularity_penalty", 0.0),
     ))
 
 

@@ -171,7 +171,8 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
 def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
     # train.py --fork SRC --fork-step S --run-dir NEW: NEW starts from SRC's checkpoint S. With
     # no flag changed, forking at 200 and training to 400 gives SRC's own 400-step actor
-    # bitwise (the resume is exact); a flag that would change the training state is refused.
+    # bitwise (the resume is exact); a flag that would change the training state is refused;
+    # the reward flags of an installation run reach the fork's config.
     import numpy as np
 
     from mjxassembly.memory import SACCheckpointer
@@ -205,9 +206,22 @@ def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
     with pytest.raises(SystemExit, match="already holds a run"):
         train_script.main(["--fork", str(src), "--run-dir", str(new)])
 
-
-def test_fork_may_change_the_reward_flags_of_an_installation_run():
+    # The reward flags of an installation run change in the fork's config.json, which is what
+    # --resume rebuilds the env from (runs.installation_env); the source's stays as it was.
+    # (src relabelled as an installation run: fork_run copies, it trains nothing.)
+    inst = tmp_path / "inst"
+    inst.mkdir()
+    (inst / "checkpoints").symlink_to(src / "checkpoints")
+    src_record = json.loads((src / "config.json").read_text())
+    src_record["args"] = {**src_record["args"], "env": "installation"}
+    (inst / "config.json").write_text(json.dumps(src_record))
     given = train_script._given_flags(["--fork", "a", "--run-dir", "b", "--singularity-penalty", "0.5",
                                        "--reward", "r2", "--steps", "10"])
     assert given - train_script._FORK_OWN == {"singularity_penalty", "reward"}
-    assert given - train_script._FORK_OWN <= set(train_script.FORK_FLAGS)
+    changed = {"singularity_penalty": 0.5, "reward": "r2"}
+    assert train_script.fork_run(inst, tmp_path / "inst_fork", None, changed) == 400
+    forked = json.loads((tmp_path / "inst_fork" / "config.json").read_text())
+    assert forked["forked_from"] == {"run_dir": str(inst), "env_steps": 400, "changed": changed}
+    assert forked["args"] == {**src_record["args"], **changed}
+    assert json.loads((inst / "config.json").read_text()) == src_record
+    assert (tmp_path / "inst_fork" / "checkpoints" / "400").is_dir()
