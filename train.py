@@ -150,6 +150,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--singularity-penalty", type=float, default=0.0, metavar="W",
                    help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
                         "0: off; InstallationConfig.singularity_penalty)")
+    p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
+                   help="move UR5e-1's base M metres (0-0.25) away from the frame (not the "
+                        "thesis's 1 m spacing; 0: off; InstallationConfig.ur1_setback)")
     p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
                         "observation; 'set' = the 29 connector rows through an order-invariant "
@@ -195,6 +198,8 @@ def _sac_config(args, env_name: str, device: str) -> SACConfig:
     if args.scripted_explore and env_name != "installation":
         raise SystemExit(f"--scripted-explore needs the installation env (its scripted approach), "
                          f"not --env {env_name}")
+    if args.ur1_setback and env_name != "installation":
+        raise SystemExit(f"--ur1-setback needs the installation env, not --env {env_name}")
     given.update(presets.network_fields(args.network))
     return presets.sac_config(
         presets.PRESETS[env_name], device, args.steps, num_envs=args.num_envs,
@@ -215,7 +220,10 @@ def _build_env(args, sac: SACConfig):
     from mjxassembly.envs.installation_task import FAILURE_NAMES
     from mjxassembly.runs import installation_env
 
-    env = installation_env(vars(args))
+    try:
+        env = installation_env(vars(args))
+    except ValueError as e:  # a flag value the env refuses (e.g. --ur1-setback): no traceback
+        raise SystemExit(f"train.py: {e}") from None
     if env.observation_size != 234 or env.action_size != 6:
         raise RuntimeError(
             f"InstallationEnv has observation {env.observation_size} / action {env.action_size}, "

@@ -77,7 +77,8 @@ def run(mode: str, args, t_script: float) -> dict:
     num_envs = config.num_envs
     env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
                                              shaping_target=args.shaping_target,
-                                             connector_order=args.connector_order))
+                                             connector_order=args.connector_order,
+                                             ur1_setback=args.ur1_setback))
     task1 = cgrls.load("task1")
     if mode == "curriculum":
         hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,
@@ -92,7 +93,7 @@ def run(mode: str, args, t_script: float) -> dict:
     last = rows[-1] if rows else {}
     result = {
         "mode": mode, **sac_run.run_summary(rows, stopped, env, config, compile_s),
-        "seed": args.seed, "hidden_sizes": list(config.hidden_sizes),
+        "seed": args.seed, "hidden_sizes": list(config.hidden_sizes), "ur1_setback": args.ur1_setback,
         "grad_updates_per_step": config.grad_updates_per_step,
         "env_steps_planned": config.num_timesteps,
         "eval_success_rate_latest": sac_run.last_value(rows, "eval/success_rate"),
@@ -171,6 +172,9 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
+    p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
+                   help="UR5e-1's base M metres (0-0.25) further from the frame than the thesis's "
+                        "1 m spacing (InstallationConfig.ur1_setback; 0: the thesis)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")

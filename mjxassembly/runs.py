@@ -57,6 +57,7 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None):
         frame=args.get("frame", "world"),
         shaping_target=args["shaping_target"],
         singularity_penalty=args.get("singularity_penalty", 0.0),
+        ur1_setback=args.get("ur1_setback", 0.0),
     ))
 
 

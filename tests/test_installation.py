@@ -524,6 +524,8 @@ def test_singularity_penalty_is_subtracted_from_the_reward(env, fns):
     assert task.singularity_penalty(0.0, 0.06, 2.0) == pytest.approx(2.0)
     with pytest.raises(ValueError, match="singularity_penalty"):
         InstallationConfig(singularity_penalty=-1.0)
+    with pytest.raises(ValueError, match="ur1_setback moves UR5e-1 in the generated scene"):
+        InstallationConfig(ur1_setback=0.1, scene="scenes/installation.xml")
     with pytest.raises(ValueError, match="singularity_onset"):
         InstallationConfig(singularity_onset=0.005)
     reset, step = fns

@@ -75,6 +75,18 @@ def test_scripted_explore_flag_needs_the_installation_env():
         train_script.main(["--scripted-explore", "1.5", "--steps", "400"])
 
 
+def test_ur1_setback_flag_reaches_the_scene_and_is_checked():
+    with pytest.raises(SystemExit, match="--ur1-setback needs the installation env"):
+        train_script.main(["--env", "pendulum", "--ur1-setback", "0.1", "--steps", "400"])
+    with pytest.raises(SystemExit, match="ur1_setback must lie in 0-0.25 m"):
+        train_script.main(["--ur1-setback", "0.4", "--steps", "400", "--engine", "c"])
+    # a run's saved flags rebuild its scene; runs from before the flag get the thesis's spacing
+    env = runs.installation_env({"ur1_setback": 0.15, "engine": "c"})
+    base = env.mj_model.body("ur1_base").id
+    assert env.config.ur1_setback == 0.15 and env.mj_model.body_pos[base][0] == pytest.approx(-0.65)
+    assert runs.installation_env({"engine": "c"}).config.ur1_setback == 0.0
+
+
 def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
     with pytest.raises(CheckpointError, match="no config.json"):
         runs.load_run(tmp_path)

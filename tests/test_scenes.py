@@ -167,6 +167,24 @@ def test_committed_installation_xml_equals_generator_output():
         "open('scenes/installation.xml', 'w').write(scene.installation_xml())\"")
 
 
+def test_ur1_setback_moves_only_ur5e1(station):
+    # installation_xml(ur1_setback=d): UR5e-1's whole arm d further along -x, nothing else moves.
+    moved = scene.load_installation(ur1_setback=0.15)
+    assert moved.nbody == station.nbody and moved.ngeom == station.ngeom
+    d0, d1 = mujoco.MjData(station), mujoco.MjData(moved)
+    for m, d in ((station, d0), (moved, d1)):
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_forward(m, d)
+    names = [mujoco.mj_id2name(station, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(station.nbody)]
+    ur1 = np.array([n.startswith("ur1_") for n in names])
+    assert ur1.sum() >= 7  # base, six links (and the tool)
+    np.testing.assert_allclose(d1.xpos[ur1] - d0.xpos[ur1], np.tile([-0.15, 0, 0], (ur1.sum(), 1)),
+                               atol=1e-9)
+    np.testing.assert_allclose(d1.xpos[~ur1], d0.xpos[~ur1], atol=1e-12)
+    assert "ur1_setback=0.15" in scene.installation_xml(ur1_setback=0.15)
+    assert "ur1_setback" not in scene.installation_xml()
+
+
 def test_installation_loads_in_mujoco_and_mjx(station):
     mjx.put_model(station)
     from_file = mujoco.MjModel.from_xml_path(str(SCENES_DIR / "installation.xml"))
@@ -347,6 +365,9 @@ def test_hardware_contacts_are_detected_but_do_not_move_it(station):
     (dict(width_mm=500, hinge="13in_standard"), "the ramp and the hinge_track overlap"),
     (dict(width_mm=1000), "350-950 mm"),
     (dict(hinge="9in"), "allowed: 10in_standard, 13in_standard, 10in_egress"),
+    (dict(ur1_setback=0.3), "ur1_setback must lie in 0-0.25 m"),
+    (dict(ur1_setback=-0.05), "ur1_setback must lie in 0-0.25 m"),
+    (dict(ur1_setback=float("nan")), "ur1_setback must lie in 0-0.25 m"),
 ])
 def test_installation_rejects_windows_it_cannot_build(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -171,6 +171,11 @@ class InstallationConfig:
     scene: str | None = None
     """MJCF path of an installation scene to use instead of the generated one (its storage
     table must be that of ``window_mm``); None: generate it."""
+    ur1_setback: float = 0.0
+    """UR5e-1's base moved this far (m, 0-0.25) away from the frame in the generated scene
+    (``mjxassembly.scene.installation_xml``); 0: the thesis's bases 1 m apart. Not the thesis:
+    on Task 1's last stage the scripted approach ended without IK (UR5e-1's folded elbow) in
+    22 of 340 episodes at 0, 3 of 289 at 0.15 m (RESULTS.md, eighteenth session)."""
     substeps: int = 16
     """Physics steps per control step: 16 x 2 ms = 32 ms, the Webots basic time step of the
     thesis (Sec. 3.4.2)."""
@@ -352,6 +357,9 @@ class InstallationConfig:
                              f"singular-value threshold), got {self.singularity_onset!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
+        if self.ur1_setback and self.scene is not None:
+            raise ValueError("ur1_setback moves UR5e-1 in the generated scene; with scene="
+                             f"{self.scene!r} edit that file instead")
 
 
 def default_config() -> InstallationConfig:
@@ -758,7 +766,7 @@ class InstallationEnv(Env):
         self.config = config if config is not None else default_config()
         cfg = self.config
         if mj_model is None:
-            mj_model = _load_scene(cfg.scene, cfg.window_mm)
+            mj_model = _load_scene(cfg.scene, cfg.window_mm, cfg.ur1_setback)
         if storage_poses is None:
             from mjxassembly import scene
 
@@ -1541,11 +1549,11 @@ def _select(pred, on_true, on_false):
     return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
 
 
-def _load_scene(path, window_mm):
+def _load_scene(path, window_mm, ur1_setback=0.0):
     if path is None:
         from mjxassembly import scene
 
-        return scene.load_installation(*window_mm)
+        return scene.load_installation(*window_mm, ur1_setback=ur1_setback)
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"installation scene {str(path)!r} does not exist")
