@@ -156,15 +156,26 @@ def test_final_stage_vector_is_the_last_row_of_the_compiled_tables():
 
 def test_scripted_success_table_and_its_argument_errors(capsys):
     scripted_success = load("benchmarks/scripted_success.py")
-    rows = [{"stage": "1", "hardware": "ramp", "turn": 0.0, "episodes": 332, "success_share": 0.831},
-            {"stage": "1", "hardware": "ramp", "turn": 0.35, "episodes": 330, "success_share": 0.85},
-            {"stage": "8", "hardware": "ramp", "turn": 0.35, "episodes": 90, "success_share": 0.611}]
-    lines = scripted_success.table(rows, [0.0, 0.35]).splitlines()
-    assert lines[0] == "| stage | hardware | turn 0 rad | turn 0.35 rad |"
-    assert lines[2] == "| 1 | ramp | 83% of 332 | 85% of 330 |"
-    assert lines[3] == "| 8 | ramp | - | 61% of 90 |"  # a setting without the row
+
+    def row(stage, turn, setback, seed, episodes, successes, no_ik):
+        return {"stage": stage, "hardware": "ramp", "turn": turn, "ur1_setback": setback,
+                "seed": seed, "episodes": episodes, "successes": successes,
+                "ended": {"no_ik": no_ik} if no_ik else {}}
+
+    rows = [row("1", 0.0, 0.0, 0, 332, 276, 0), row("1", 0.35, 0.0, 0, 330, 281, 2),
+            row("8", 0.35, 0.0, 0, 170, 110, 12), row("8", 0.35, 0.0, 2, 170, 107, 10),
+            row("8", 0.35, 0.15, 0, 145, 113, 1)]
+    share = scripted_success.table(rows, [(0.0, 0.0), (0.35, 0.0), (0.35, 0.15)],
+                                   lambda s, f, n: f"{s / n:.0%} of {n}").splitlines()
+    assert share[0] == "| stage | hardware | turn 0 rad | turn 0.35 rad | turn 0.35 rad, setback 0.15 m |"
+    assert share[2] == "| 1 | ramp | 83% of 332 | 85% of 330 | - |"  # a setting without the row
+    assert share[3] == "| 8 | ramp | - | 64% of 340 | 78% of 145 |"  # seeds summed: 217 / 340
+    no_ik = scripted_success.table(rows, [(0.35, 0.0)], lambda s, f, n: f"{f} of {n}").splitlines()
+    assert no_ik[2:] == ["| 1 | ramp | 2 of 330 |", "| 8 | ramp | 22 of 340 |"]
     for argv, message in ((["--turns", "4"], "--turns must lie in [0, pi]"),
-                          (["--envs", "0"], "--envs and --steps must be positive")):
+                          (["--envs", "0"], "--envs and --steps must be positive"),
+                          (["--ur1-setbacks", "0.3"], "--ur1-setbacks must lie in [0, 0.25] m"),
+                          (["--stages", "0"], "--stages are 1-based")):
         with pytest.raises(SystemExit):
             scripted_success.main(argv)
         assert message in capsys.readouterr().err
