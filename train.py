@@ -151,7 +151,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
                         "0: off; InstallationConfig.singularity_penalty)")
     p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
-                   help="move UR5e-1's base M metres (0-0.25) away from the frame (not the "
+                   help="move UR5e-1's base M metres (0-0.2) away from the frame (not the "
                         "thesis's 1 m spacing; 0: off; InstallationConfig.ur1_setback)")
     p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "

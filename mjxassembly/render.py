@@ -39,7 +39,7 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mjxassembly import kinematics, spatial  # noqa: E402
+from mjxassembly import kinematics, scene, spatial  # noqa: E402
 from mjxassembly.envs.installation_task import HARDWARE  # noqa: E402
 
 __all__ = [
@@ -165,9 +165,25 @@ def pick_and_place_trajectory(
                                         jnp.zeros(3), jnp.zeros(3))
         return np.asarray(tool_p, np.float64), np.asarray(tool_r, np.float64), -np.asarray(tool_r)[:, 2], rot
 
+    # PTP targets solved from the current configuration first; where that local solve does not
+    # converge (it can fold into the elbow's limit, e.g. with ``ur1_setback``), from the env's
+    # per-hardware approach seeds and the home pose, keeping the converged solution nearest
+    # the current configuration.
+    fallbacks = jnp.asarray(np.concatenate([env._seeds1, np.asarray(scene.HOME_Q, np.float32)[None]]))
+    solve_many = jax.jit(jax.vmap(
+        lambda q0, p, r: kinematics.solve_ik(chain, q0, p, r, kinematics.SolveConfig(max_iters=300)),
+        (0, None, None)))
+
     def move_ptp(q_from, p, r, name):
         nonlocal ok
-        q_to, solved, _ = solve(jnp.asarray(q_from, jnp.float32), jnp.asarray(p, jnp.float32), jnp.asarray(r, jnp.float32))
+        p, r = jnp.asarray(p, jnp.float32), jnp.asarray(r, jnp.float32)
+        q_to, solved, _ = solve(jnp.asarray(q_from, jnp.float32), p, r)
+        if not bool(solved):
+            qs, oks, _ = solve_many(fallbacks, p, r)
+            qs, oks = np.asarray(qs), np.asarray(oks)
+            if oks.any():
+                dist = np.where(oks, np.abs(qs - np.asarray(q_from)).sum(axis=1), np.inf)
+                q_to, solved = jnp.asarray(qs[int(np.argmin(dist))]), True
         ok &= bool(solved)
         emit(kinematics.ptp(jnp.asarray(q_from), q_to, ptp_steps), name)
         return np.asarray(q_to, np.float64)

@@ -69,9 +69,11 @@ from mjxassembly import SCENES_DIR, window
 ARM_BASE_X = 0.5
 """Half the distance between the two UR5e bases [m] (thesis 3.3.1: 1 m apart)."""
 
-UR1_SETBACK_MAX = 0.25
-"""Largest :func:`installation_xml` ``ur1_setback`` [m]: 0.25 m puts the ramp's far
-connectors about 0.8 m from UR5e-1's shoulder, near the UR5e's 0.85 m reach."""
+UR1_SETBACK_MAX = 0.2
+"""Largest :func:`installation_xml` ``ur1_setback`` [m], the range measured (RESULTS.md,
+eighteenth session). The scripted pick-and-place (``mjxassembly.render``) carries the ramp
+from the storage table, which stays in place, up to 0.15 m; at 0.2 m its straight descent to
+the grip fails."""
 
 FRAME_X = 0.0
 """x of the window plane (the frame's mid-depth) [m]: midway between the bases (see above)."""

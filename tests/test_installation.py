@@ -795,6 +795,17 @@ def test_pick_and_place_trajectory_carries_the_hardware(env):
         render.pick_and_place_trajectory(env, ["window"])
 
 
+def test_pick_and_place_solves_a_ptp_target_from_the_seeds_when_the_local_solve_folds():
+    # With UR5e-1 0.15 m further back the solve from the park pose towards the ramp's storage
+    # grip folds the elbow into its limit (pos error 0.39 m); the fallback seeds find it.
+    from mjxassembly import render
+
+    far = InstallationEnv(InstallationConfig(engine="c", ur1_setback=0.15))
+    traj = render.pick_and_place_trajectory(far, ["ramp"], ptp_steps=4, lin_steps=4)
+    assert traj.ok
+    np.testing.assert_allclose(traj.mocap_pos[-1, far._geo.hw_mocap[0]], far._geo.final_pos[0], atol=1e-9)
+
+
 def test_render_video_with_osmesa(tmp_path):
     # Rendering needs OpenGL; run it in a fresh process with MUJOCO_GL=osmesa (set before
     # MuJoCo is imported). Skipped when no GL library is installed here.

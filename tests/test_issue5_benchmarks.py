@@ -174,7 +174,7 @@ def test_scripted_success_table_and_its_argument_errors(capsys):
     assert no_ik[2:] == ["| 1 | ramp | 2 of 330 |", "| 8 | ramp | 22 of 340 |"]
     for argv, message in ((["--turns", "4"], "--turns must lie in [0, pi]"),
                           (["--envs", "0"], "--envs and --steps must be positive"),
-                          (["--ur1-setbacks", "0.3"], "--ur1-setbacks must lie in [0, 0.25] m"),
+                          (["--ur1-setbacks", "0.3"], "--ur1-setbacks must lie in [0, 0.2] m"),
                           (["--stages", "0"], "--stages are 1-based")):
         with pytest.raises(SystemExit):
             scripted_success.main(argv)

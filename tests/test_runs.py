@@ -78,7 +78,7 @@ def test_scripted_explore_flag_needs_the_installation_env():
 def test_ur1_setback_flag_reaches_the_scene_and_is_checked():
     with pytest.raises(SystemExit, match="--ur1-setback needs the installation env"):
         train_script.main(["--env", "pendulum", "--ur1-setback", "0.1", "--steps", "400"])
-    with pytest.raises(SystemExit, match="ur1_setback must lie in 0-0.25 m"):
+    with pytest.raises(SystemExit, match="ur1_setback must lie in 0-0.2 m"):
         train_script.main(["--ur1-setback", "0.4", "--steps", "400", "--engine", "c"])
     # a run's saved flags rebuild its scene; runs from before the flag get the thesis's spacing
     env = runs.installation_env({"ur1_setback": 0.15, "engine": "c"})

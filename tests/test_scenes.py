@@ -365,9 +365,9 @@ def test_hardware_contacts_are_detected_but_do_not_move_it(station):
     (dict(width_mm=500, hinge="13in_standard"), "the ramp and the hinge_track overlap"),
     (dict(width_mm=1000), "350-950 mm"),
     (dict(hinge="9in"), "allowed: 10in_standard, 13in_standard, 10in_egress"),
-    (dict(ur1_setback=0.3), "ur1_setback must lie in 0-0.25 m"),
-    (dict(ur1_setback=-0.05), "ur1_setback must lie in 0-0.25 m"),
-    (dict(ur1_setback=float("nan")), "ur1_setback must lie in 0-0.25 m"),
+    (dict(ur1_setback=0.25), "ur1_setback must lie in 0-0.2 m"),
+    (dict(ur1_setback=-0.05), "ur1_setback must lie in 0-0.2 m"),
+    (dict(ur1_setback=float("nan")), "ur1_setback must lie in 0-0.2 m"),
 ])
 def test_installation_rejects_windows_it_cannot_build(kwargs, match):
     with pytest.raises(ValueError, match=match):
