@@ -340,6 +340,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--stage", default="final",
                         help="rollout --run: curriculum stage the episodes come from (a name, "
                              "'current' or 'final'; default final)")
+    parser.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
+                        help="without --run: UR5e-1's base M metres further from the frame "
+                             "(InstallationConfig.ur1_setback; a run keeps its own)")
     parser.add_argument("--stochastic", action="store_true",
                         help="rollout --run: sample actions instead of the policy's mean")
     args = parser.parse_args(argv)
@@ -348,10 +351,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.run is None:
         from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
-        env = InstallationEnv(InstallationConfig(engine="c"))
+        try:
+            env = InstallationEnv(InstallationConfig(engine="c", ur1_setback=args.ur1_setback))
+        except ValueError as e:
+            parser.error(str(e))
     else:
         if args.what != "rollout":
             parser.error("--run goes with rollout")
+        if args.ur1_setback:
+            parser.error("--ur1-setback goes without --run (a run keeps the station it trained in)")
         from mjxassembly import runs
 
         run = runs.load_run(args.run, engine="c")

@@ -806,6 +806,18 @@ def test_pick_and_place_solves_a_ptp_target_from_the_seeds_when_the_local_solve_
     np.testing.assert_allclose(traj.mocap_pos[-1, far._geo.hw_mocap[0]], far._geo.final_pos[0], atol=1e-9)
 
 
+def test_render_cli_checks_the_setback(capsys):
+    from mjxassembly import render
+
+    for argv, message in ((["pickplace", "--out", "x.gif", "--ur1-setback", "0.3"],
+                           "ur1_setback must lie in 0-0.2 m"),
+                          (["rollout", "--run", "r", "--out", "x.gif", "--ur1-setback", "0.1"],
+                           "--ur1-setback goes without --run")):
+        with pytest.raises(SystemExit):
+            render.main(argv)
+        assert message in capsys.readouterr().err
+
+
 def test_render_video_with_osmesa(tmp_path):
     # Rendering needs OpenGL; run it in a fresh process with MUJOCO_GL=osmesa (set before
     # MuJoCo is imported). Skipped when no GL library is installed here.
