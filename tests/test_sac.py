@@ -212,7 +212,7 @@ def test_bad_set_slice_is_refused(set_slice, message):
 def multi_goal_reach():
     env = ReachEnv(ReachConfig(num_goals=4))
     config = SACConfig(
-        num_envs=4, num_timesteps=8000, batch_size=64, hidden_sizes=(64, 64),
+        num_envs=4, num_timesteps=12_000, batch_size=64, hidden_sizes=(64, 64),
         learning_rate=1e-3, alpha_learning_rate=1e-3, grad_updates_per_step=4,
         buffer_size=20_000, learning_starts=200, episode_length=50, epochs_per_chunk=250,
         num_eval_envs=64, success_window=20, set_slice=env.goal_set, set_hidden_sizes=(32, 32),
@@ -242,8 +242,10 @@ def test_multi_goal_reach_any_goal_succeeds_and_rows_are_shuffled(multi_goal_rea
 
 def test_set_encoder_learns_reach_with_shuffled_goal_rows(multi_goal_reach):
     """Four goals in a new row order every step, the installation connectors' problem in
-    small: the set encoder gets >= 90 % in 8,000 steps. Measured on the 2-core CPU (seeds 0,
-    1, 2): 0.97 each; the same config with plain MLPs reached 0.58, 0.38, 0.59."""
+    small: the set encoder gets >= 90 % in 12,000 steps. At 8,000 steps it measured 0.97 for
+    seeds 0-2 on an Intel 2-core CPU, where plain MLPs with the same config reached 0.58, 0.38
+    and 0.59. Under these tests' XLA flags on an AMD 2-vCPU VM, seed 0 reached 0.875 at 8,000 and
+    0.98 at 12,000 (seeds 1 and 2: 1.0 and 0.92 at 8,000), so the run is 12,000 steps."""
     env, config = multi_goal_reach
     _, metrics = train(env, config)
     assert metrics["eval/success_rate"] >= 0.9
