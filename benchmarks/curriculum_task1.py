@@ -172,8 +172,10 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
+    from mjxassembly.scene import UR1_SETBACK_MAX
+
     p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
-                   help="UR5e-1's base M metres (0-0.2) further from the frame than the thesis's "
+                   help=f"UR5e-1's base M metres (0-{UR1_SETBACK_MAX:g}) further from the frame than the thesis's "
                         "1 m spacing (InstallationConfig.ur1_setback; 0: the thesis)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")

@@ -22,6 +22,7 @@ on a 2-core CPU with the `c` engine); the rollouts then take a few seconds per s
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -85,16 +86,14 @@ def measure(task_name: str, turn: float, envs: int, steps: int, engine: str | No
     for st, stage in enumerate(cur.stages):
         if stages is not None and st + 1 not in stages:
             continue
-        for t, top in enumerate(cur.top_tasks):
-            if bool(tables.active[st, t]):
-                for seed in seeds:
-                    rows.append(run_one(stage.name, top.hardware, tables.vectors[st, t], seed))
-                    r = rows[-1]
-                    print(f"setback {ur1_setback:g} turn {turn:g} seed {seed} stage {r['stage']} "
-                          f"{r['hardware']}: {r['successes']}/{r['episodes']} "
-                          f"({r['success_share']:.0%}) failures {r['ended']}"
-                          + (f", no IK by arm {r['no_ik_arm']}" if r["ended"].get("no_ik") else ""),
-                          flush=True)
+        active = [(t, top) for t, top in enumerate(cur.top_tasks) if bool(tables.active[st, t])]
+        for (t, top), seed in itertools.product(active, seeds):
+            r = run_one(stage.name, top.hardware, tables.vectors[st, t], seed)
+            rows.append(r)
+            print(f"setback {ur1_setback:g} turn {turn:g} seed {seed} stage {r['stage']} "
+                  f"{r['hardware']}: {r['successes']}/{r['episodes']} ({r['success_share']:.0%}) "
+                  f"failures {r['ended']}"
+                  + (f", no IK by arm {r['no_ik_arm']}" if r["ended"].get("no_ik") else ""), flush=True)
     return rows
 
 

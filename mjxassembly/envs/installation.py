@@ -172,8 +172,9 @@ class InstallationConfig:
     """MJCF path of an installation scene to use instead of the generated one (its storage
     table must be that of ``window_mm``); None: generate it."""
     ur1_setback: float = 0.0
-    """UR5e-1's base moved this far (m, 0-0.2) away from the frame in the generated scene
-    (``mjxassembly.scene.installation_xml``); 0: the thesis's bases 1 m apart. Not the thesis:
+    """UR5e-1's base moved this far (m, 0 to ``scene.UR1_SETBACK_MAX``) from the frame in the
+    generated scene (``mjxassembly.scene.installation_xml``); 0: the thesis's bases 1 m apart.
+    Not the thesis:
     on Task 1's last stage the scripted approach ended without IK (UR5e-1's folded elbow) in
     22 of 340 episodes at 0, 3 of 289 at 0.15 m (RESULTS.md, eighteenth session)."""
     substeps: int = 16
