@@ -67,7 +67,7 @@ def run(mode: str, args, t_script: float) -> dict:
     import jax
 
     from mjxassembly import curriculum as cgrls
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly import runs
     from mjxassembly.envs.installation_task import FAILURE_NAMES
 
     gpu = jax.default_backend() == "gpu"
@@ -75,10 +75,8 @@ def run(mode: str, args, t_script: float) -> dict:
         args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size, network=args.network, scripted_fraction=args.scripted_explore)
     num_envs = config.num_envs
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
-                                             shaping_target=args.shaping_target,
-                                             connector_order=args.connector_order,
-                                             ur1_setback=args.ur1_setback))
+    # the same flags -> InstallationConfig mapping as train.py's runs (R3, task observation)
+    env = runs.installation_env(vars(args))
     task1 = cgrls.load("task1")
     if mode == "curriculum":
         hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,

@@ -174,11 +174,10 @@ class InstallationConfig:
     ur1_setback: float = 0.0
     """UR5e-1's base moved this far (m, 0 to ``scene.UR1_SETBACK_MAX``) from the frame in the
     generated scene (``mjxassembly.scene.installation_xml``); 0: the thesis's bases 1 m apart.
-    Not the thesis:
-    on Task 1's last stage the scripted approach ended without IK (UR5e-1's folded elbow) in
-    22 of 340 episodes at 0, 3 of 289 at 0.15 m (RESULTS.md, eighteenth session); a policy
-    trained at 0.15 m passed 98 % there, where the thesis station's levelled at 95-96 %
-    (nineteenth session)."""
+    Not the thesis: on Task 1's last stage the scripted approach ended without IK (UR5e-1's
+    folded elbow) in 22 of 340 episodes at 0, 3 of 289 at 0.15 m (RESULTS.md, eighteenth
+    session); a policy trained at 0.15 m passed 98 % there, where the thesis station's
+    levelled at 95-96 % (nineteenth session)."""
     substeps: int = 16
     """Physics steps per control step: 16 x 2 ms = 32 ms, the Webots basic time step of the
     thesis (Sec. 3.4.2)."""
