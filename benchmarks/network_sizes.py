@@ -102,12 +102,10 @@ def run_size(size: str, seeds, args, deadline) -> dict:
     import jax
 
     from mjxassembly.envs import installation_task as task
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.runs import installation_env
 
     gpu = jax.default_backend() == "gpu"
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward="r3",
-                                             shaping_target=args.shaping_target,
-                                             connector_order=args.connector_order))
+    env = installation_env({**vars(args), "reward": "r3"})
     hook = sac_run.fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL))
     out = Path(args.out)
     results = {}

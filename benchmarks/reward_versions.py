@@ -42,13 +42,11 @@ def run(reward: str, seed: int, args) -> dict:
 
     from mjxassembly import report
     from mjxassembly.envs import installation_task as task
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.runs import installation_env
     from mjxassembly.sac import train
 
     gpu = jax.default_backend() == "gpu"
-    env = InstallationEnv(InstallationConfig(engine=args.engine, reward=reward,
-                                             shaping_target=args.shaping_target,
-                                             connector_order=args.connector_order))
+    env = installation_env({**vars(args), "reward": reward})
     vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(

@@ -289,6 +289,10 @@ def test_bad_inputs_raise(env):
         InstallationConfig(substeps=0)
     with pytest.raises(ValueError, match="scripted_turn must be in"):
         InstallationConfig(scripted_turn=-0.1)
+    with pytest.raises(ValueError, match=r"ur1_setback must lie in 0-0.2 m"):
+        InstallationConfig(ur1_setback=-0.05)  # at config time, before any scene is built
+    with pytest.raises(ValueError, match="ur1_setback moves UR5e-1 in the generated scene"):
+        InstallationConfig(ur1_setback=0.1, scene="my_station.xml")
 
 
 # ---------------------------------------------------------------------------------------------
