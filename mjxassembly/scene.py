@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import numbers
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -520,11 +521,17 @@ def installation_xml(width_mm: float = 850.0, height_mm: float = 600.0,
     table stay where they are. The returned XML is self-contained (the UR5e and tool includes
     are inlined) and loads with ``mujoco.MjModel.from_xml_string``.
     """
-    ur1_setback = float(ur1_setback)
-    if not 0.0 <= ur1_setback <= UR1_SETBACK_MAX:
-        raise ValueError(f"ur1_setback must lie in 0-{UR1_SETBACK_MAX:g} m (UR5e-1's base moved "
-                         f"away from the frame), got {ur1_setback:g}")
+    ur1_setback = check_ur1_setback(ur1_setback)
     return _build_xml(station_layout(width_mm, height_mm, hinge, egress), ur1_setback)
+
+
+def check_ur1_setback(value) -> float:
+    """``value`` as a float if it is a valid ``ur1_setback`` (a number, 0 to `UR1_SETBACK_MAX`
+    m); else a ValueError naming the range. Shared by the scene and ``InstallationConfig``."""
+    if not (isinstance(value, numbers.Real) and 0.0 <= value <= UR1_SETBACK_MAX):
+        raise ValueError(f"ur1_setback must lie in 0-{UR1_SETBACK_MAX:g} m (UR5e-1's base moved "
+                         f"away from the frame), got {value!r}")
+    return float(value)
 
 
 @functools.lru_cache(maxsize=16)

@@ -359,11 +359,9 @@ class InstallationConfig:
                              f"singular-value threshold), got {self.singularity_onset!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
-        from mjxassembly.scene import UR1_SETBACK_MAX
+        from mjxassembly import scene
 
-        if not (isinstance(self.ur1_setback, (int, float)) and 0 <= self.ur1_setback <= UR1_SETBACK_MAX):
-            raise ValueError(f"InstallationConfig.ur1_setback must lie in 0-{UR1_SETBACK_MAX:g} m "
-                             f"(UR5e-1's base moved away from the frame), got {self.ur1_setback!r}")
+        scene.check_ur1_setback(self.ur1_setback)  # at construction, not first at scene build
         if self.ur1_setback and self.scene is not None:
             raise ValueError("ur1_setback moves UR5e-1 in the generated scene; with scene="
                              f"{self.scene!r} edit that file instead")
