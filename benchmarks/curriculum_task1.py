@@ -14,6 +14,7 @@ Task 1's final stage from the start (thesis Fig. 29: about 0 % after 80,000 epis
     python benchmarks/curriculum_task1.py --no-curriculum --steps 3000000 --time-budget 480 --out runs/task1
     python benchmarks/curriculum_task1.py --plot-only --out runs/task1
     python benchmarks/curriculum_task1.py --quick --out /tmp/task1   # CPU smoke test
+    python benchmarks/curriculum_task1.py --compare runs/a runs/b --out runs/cmp   # runs side by side
 
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
 cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint
@@ -160,6 +161,55 @@ def plot(out: Path) -> Path:
     return path
 
 
+def run_label(summary: dict) -> str:
+    """Legend label of a run from its ``<mode>.json``: the station (thesis or UR5e-1 setback),
+    the seed and the envs."""
+    sb = float(summary.get("ur1_setback") or 0.0)
+    station = "thesis station" if sb == 0 else f"UR5e-1 setback {sb:g} m"
+    return f"{station}, seed {summary.get('seed', '?')}, {summary.get('num_envs', '?')} envs"
+
+
+def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98) -> Path:
+    """Several runs' curricula side by side (``<dir>/<mode>.csv`` and ``.json`` of each): the
+    stage's success window (`CurriculumHook`, the advancement window) and the stage, both
+    against env steps, with the final-stage target dashed. Writes ``<out>/task1_compare.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mjxassembly import report
+
+    runs = []
+    for d in map(Path, dirs):
+        csv_path, json_path = d / f"{mode}.csv", d / f"{mode}.json"
+        if not csv_path.exists():
+            raise FileNotFoundError(f"--compare: {csv_path} does not exist (a {mode} run's --out dir?)")
+        summary = json.loads(json_path.read_text()) if json_path.exists() else {}
+        runs.append((run_label(summary) if summary else d.name, report.read_csv(csv_path)))
+    fig, (ax, ax_stage) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 2]})
+    for label, d in runs:
+        steps = [s / 1e3 for s in d["step"]]
+        ax.plot(steps, d["curriculum/success_rate"], label=label)
+        ax_stage.step(steps, d["curriculum/stage_number"], where="post", label=label)
+    ax.axhline(target, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("env steps (thousands)")
+    ax.set_ylabel("success over the stage window")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("Task 1 (ramp): the curriculum's success window")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax_stage.set_xlabel("env steps (thousands)")
+    ax_stage.set_ylabel("curriculum stage")
+    ax_stage.grid(alpha=0.3)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "task1_compare.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def main(argv=None) -> int:
     t_script = time.perf_counter()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -178,6 +228,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
+    p.add_argument("--compare", nargs="+", metavar="DIR",
+                   help="only draw these runs' curricula side by side (their --out dirs) into "
+                        "<out>/task1_compare.png")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 400 steps, 4 envs, c engine, 2 gradient steps, 4k buffer")
     args = p.parse_args(argv)
@@ -187,6 +240,9 @@ def main(argv=None) -> int:
     if args.time_budget is not None and args.time_budget <= 0:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     out = Path(args.out)
+    if args.compare:
+        print(plot_compare(args.compare, out, "no_curriculum" if args.no_curriculum else "curriculum"))
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     if not args.plot_only:
         mode = "no_curriculum" if args.no_curriculum else "curriculum"

@@ -154,6 +154,21 @@ def test_final_stage_vector_is_the_last_row_of_the_compiled_tables():
         curriculum_task1.final_stage_vector(cgrls.load("task2"))
 
 
+def test_compare_plot_labels_runs_by_station_and_names_a_missing_dir(tmp_path):
+    assert curriculum_task1.run_label({"ur1_setback": 0.0, "seed": 1, "num_envs": 64}) == \
+        "thesis station, seed 1, 64 envs"
+    assert curriculum_task1.run_label({"ur1_setback": 0.15, "seed": 0, "num_envs": 8}) == \
+        "UR5e-1 setback 0.15 m, seed 0, 8 envs"
+    run = tmp_path / "a"
+    run.mkdir()
+    (run / "curriculum.csv").write_text(
+        "step,curriculum/success_rate,curriculum/stage_number\n8000,0.5,1\n16000,0.99,2\n")
+    path = curriculum_task1.plot_compare([run], tmp_path / "cmp")
+    assert path.name == "task1_compare.png" and path.stat().st_size > 0
+    with pytest.raises(FileNotFoundError, match="nowhere/curriculum.csv"):
+        curriculum_task1.plot_compare([tmp_path / "nowhere"], tmp_path / "cmp")
+
+
 def test_scripted_success_table_and_its_argument_errors(capsys):
     scripted_success = load("benchmarks/scripted_success.py")
 
