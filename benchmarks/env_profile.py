@@ -20,7 +20,7 @@ of its StableHLO module (lines, a proxy for the XLA graph) and its run time (bes
 The parts use the env's private methods, so this script follows the env's structure.
 
 ``--trace DIR`` also records a device profile (``jax.profiler``, with a Perfetto JSON) of
-``--repeats`` calls of the whole step and splits its kernel time by the step's named scopes
+``--repeats`` calls of the whole step (or of each of ``--trace-parts``, into ``DIR/<part>``) and splits its kernel time by the step's named scopes
 (``mjxassembly.envs.installation.STEP_SCOPES``, the step's ``jax.named_scope`` blocks; the
 split is ``benchmarks/trace_split.py``). Reported per call: wall ms, kernel ms and kernel
 launches per scope, and the wall time no kernel covers (launch gaps, host syncs of loop
@@ -30,6 +30,8 @@ compiled once for both.
     python benchmarks/env_profile.py --engine mjx --batch 4
     python benchmarks/env_profile.py --engine mjx --batch 1024 --only step physics_step draw_ik
     python benchmarks/env_profile.py --engine mjx --batch 16384 --only step --trace /tmp/trace
+    python benchmarks/env_profile.py --engine mjx --batch 16384 --only step physics_step \
+        --trace /tmp/trace --trace-parts step physics_step
 """
 
 from __future__ import annotations
@@ -123,7 +125,9 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="+", choices=PARTS, help="parts to measure (default: all)")
     parser.add_argument("--out", help="write the rows as JSON here")
     parser.add_argument("--trace", metavar="DIR",
-                        help="also profile the whole step into DIR and split it by named scope")
+                        help="also profile the --trace-parts into DIR/<part> and split them by named scope")
+    parser.add_argument("--trace-parts", nargs="+", choices=PARTS, default=["step"],
+                        help="parts to profile with --trace (default: the whole step)")
     args = parser.parse_args(argv)
 
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
@@ -141,25 +145,31 @@ def main(argv=None) -> int:
         rows.append({"part": name, "lower_s": lower_s, "compile_s": compile_s,
                      "stablehlo_lines": lines, "run_ms": 1e3 * run_s})
         print(f"{name:18} {lower_s:8.2f} {compile_s:10.2f} {lines:10d} {1e3 * run_s:9.2f}", flush=True)
-    traced = None
-    if args.trace:
-        fn, fn_args = programs["step"]
-        if "step" not in compiled:
-            compiled["step"] = jax.jit(fn).lower(*fn_args).compile()
-            jax.block_until_ready(compiled["step"](*fn_args))
-        traced = trace_step(compiled["step"], fn_args, args.repeats, args.trace)
-        print(f"\nstep trace ({traced['calls']} calls): wall {traced['wall_ms']:.2f} ms, kernels "
-              f"{traced['kernel_ms']:.2f} ms, not covered by a kernel {traced['uncovered_ms']:.2f} ms per call")
+    traced = {}
+    for part in (args.trace_parts if args.trace else []):
+        fn, fn_args = programs[part]
+        if part not in compiled:
+            compiled[part] = jax.jit(fn).lower(*fn_args).compile()
+            jax.block_until_ready(compiled[part](*fn_args))
+        t = traced[part] = trace_step(compiled[part], fn_args, args.repeats, os.path.join(args.trace, part))
+        print(f"\n{part} trace ({t['calls']} calls): wall {t['wall_ms']:.2f} ms, kernels "
+              f"{t['kernel_ms']:.2f} ms, not covered by a kernel {t['uncovered_ms']:.2f} ms per call")
+        dev = t["device"]
+        if dev is not None:  # a GPU trace: everything its streams ran, named or not
+            print(f"device streams: busy {dev['busy_ms']:.2f} ms (union), idle {dev['idle_ms']:.2f} ms, "
+                  f"{dev['events']:.0f} events; without an HLO op {dev['unattributed']['events']:.0f} "
+                  f"({dev['unattributed']['ms']:.2f} ms); memcpy {dev['memcpy']['events']:.0f} "
+                  f"({dev['memcpy']['ms']:.2f} ms) per call")
         print(f"{'scope':14} {'kernel ms':>10} {'launches':>9}")
-        for name, row in traced["scopes"].items():
-            ops = ", ".join(f"{op} {t:.2f}" for op, t in row["top_ops"][:4])
+        for name, row in t["scopes"].items():
+            ops = ", ".join(f"{op} {ms:.2f}" for op, ms in row["top_ops"][:4])
             print(f"{name:14} {row['kernel_ms']:10.2f} {row['launches']:9.0f}  {ops}")
     if args.out:
         meta = {"command": " ".join(sys.argv), "date": time.strftime("%Y-%m-%d"),
                 "device": str(jax.devices()[0]), "jax": jax.__version__, "engine": args.engine,
                 "batch": args.batch}
         with open(args.out, "w") as f:
-            json.dump({"meta": meta, "rows": rows, "trace": traced}, f, indent=2)
+            json.dump({"meta": meta, "rows": rows, "trace": traced or None}, f, indent=2)
     return 0
 
 

@@ -90,6 +90,38 @@ def _op_events(trace_events):
     return _leaves(device or ops)
 
 
+def device_activity(trace_events, calls: int, wall_s: float) -> dict | None:
+    """Everything the trace's device processes (``/device:``) ran, per call, whether or not an
+    event names an HLO op: ``events``; ``busy_ms``, the union of their intervals over all
+    streams; ``idle_ms``, the wall time no device event covers (host work, launch gaps, syncs);
+    ``unattributed`` (events without ``hlo_op``, e.g. library kernels or copies the split by
+    scope cannot place) and ``memcpy`` (copies, e.g. a ``while`` predicate to the host), each
+    ``{"events", "ms"}``. ``None`` when the trace has no device process (XLA:CPU)."""
+    names = {e["pid"]: e["args"].get("name", "") for e in trace_events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    evs = [e for e in trace_events
+           if e.get("ph") == "X" and "/device:" in names.get(e.get("pid"), "")]
+    if not evs:
+        return None
+    spans = sorted((float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0.0))) for e in evs)
+    busy, (lo, hi) = 0.0, spans[0]
+    for a, b in spans[1:]:
+        if a > hi:
+            busy, lo, hi = busy + hi - lo, a, b
+        else:
+            hi = max(hi, b)
+    busy += hi - lo
+
+    def tally(sel):
+        return {"events": len(sel) / calls, "ms": sum(float(e.get("dur", 0.0)) for e in sel) / 1e3 / calls}
+
+    wall_ms = 1e3 * wall_s / calls
+    busy_ms = busy / 1e3 / calls
+    return {"events": len(evs) / calls, "busy_ms": busy_ms, "idle_ms": wall_ms - busy_ms,
+            "unattributed": tally([e for e in evs if "hlo_op" not in e.get("args", {})]),
+            "memcpy": tally([e for e in evs if "memcpy" in e.get("name", "").lower()])}
+
+
 def kernel_events(trace_events, module: str):
     """``(name, duration us)`` of the executed ops of HLO module ``module`` (`_op_events`)."""
     return [(e["args"]["hlo_op"], float(e.get("dur", 0.0))) for e in _op_events(trace_events)
@@ -170,7 +202,8 @@ def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dic
     if not events:
         raise RuntimeError(f"the trace under {out_dir} has no executed ops of module {module}")
     return {"module": module, "trace": path,
-            **scope_table(events, op_scopes(hlo_text, scopes), calls, wall_s)}
+            **scope_table(events, op_scopes(hlo_text, scopes), calls, wall_s),
+            "device": device_activity(trace_events, calls, wall_s)}
 
 
 def modules(trace_events) -> dict[str, dict]:

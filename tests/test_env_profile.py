@@ -52,3 +52,23 @@ def test_op_scopes_reads_the_first_scope_of_op_name():
         '  %neg.1 = f32[4]{0} negate(%x), metadata={op_name="jit(step)/other_thing/neg"}',
     ])
     assert trace_split.op_scopes(text, env_profile.STEP_SCOPES) == {"fusion.3": "physics", "copy.2": "observe", "neg.1": "other"}
+
+
+def test_device_activity_counts_every_device_event_once_in_the_busy_union():
+    meta = [{"ph": "M", "name": "process_name", "pid": 7, "args": {"name": "/device:GPU:0"}},
+            {"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/host:CPU"}}]
+    ev = lambda pid, tid, ts, dur, name, op=True: {  # noqa: E731
+        "ph": "X", "pid": pid, "tid": tid, "ts": ts, "dur": dur, "name": name,
+        "args": {"hlo_op": name, "hlo_module": "m"} if op else {}}
+    events = meta + [
+        ev(7, 1, 0, 10, "fusion.1"), ev(7, 2, 5, 10, "gemm", op=False),  # two streams: 0-15 busy
+        ev(7, 1, 30, 2, "Memcpy DtoH", op=False),  # 30-32
+        ev(1, 1, 0, 100, "host_thunk"),  # host events never count
+    ]
+    got = trace_split.device_activity(events, calls=2, wall_s=100e-6)
+    # union 15 + 2 = 17 us over 2 calls = 0.0085 ms; wall 100 us / 2 = 0.05 ms per call
+    assert got["busy_ms"] == pytest.approx(0.0085) and got["idle_ms"] == pytest.approx(0.05 - 0.0085)
+    assert got["events"] == 1.5
+    assert got["unattributed"] == {"events": 1.0, "ms": pytest.approx(0.006)}  # (10 + 2) us / 2
+    assert got["memcpy"] == {"events": 0.5, "ms": pytest.approx(0.001)}
+    assert trace_split.device_activity(meta[1:] + [events[-1]], 1, 1.0) is None  # XLA:CPU trace
