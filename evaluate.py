@@ -28,6 +28,8 @@ import logging
 import sys
 from pathlib import Path
 
+from mjxassembly.runs import format_evaluation as format_result
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__,
@@ -48,44 +50,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="also write the result as JSON here")
     return p
-
-
-def format_result(result: dict) -> str:
-    """A plain-text table of `mjxassembly.runs.evaluate`'s result."""
-    mode = "deterministic" if result["deterministic"] else "stochastic"
-    head = f"{result['run_dir']} @ env step {result['step']}, {mode}"
-    if "hardware" not in result:
-        r = result["return"]
-        return f"{head}: return {r['mean']:.1f} +- {r['std']:.1f} over {result['episodes']} episodes"
-    lines = [f"{head}, stage {result['stage']}",
-             f"{'hardware':<12} {'episodes':>8} {'success':>8} {'95 % CI':>13} {'length':>7}  ends"]
-    for name, h in result["hardware"].items():
-        lo, hi = h["success_ci95"]
-        ends = ", ".join(f"{c} {v:.1%}" for c, v in h["causes"].items()) or "-"
-        if h.get("collisions"):
-            ends += " (" + ", ".join(f"{p} {v:.1%}" for p, v in h["collisions"].items()) + ")"
-        if h.get("ik_failures"):
-            ends += " [no IK: " + ", ".join(f"{a} {v:.1%}" for a, v in h["ik_failures"].items()) + "]"
-        if h.get("invalid_starts"):
-            ends += f"; {h['invalid_starts']} resets without a valid start left out"
-        if h.get("collision_distance_mm"):
-            q = h["collision_distance_mm"]
-            ends += f"; collisions at {q[0]:.0f}/{q[1]:.0f}/{q[2]:.0f} mm from a connector"
-        lines.append(f"{name:<12} {h['episodes']:>8} {h['success_rate']:>8.1%} "
-                     f"{f'{lo:.2f}-{hi:.2f}':>13} {h['mean_length']:>7.1f}  {ends}")
-        if "still_arm" in h:
-            st = h["still_arm"]
-            pct = lambda v: "-" if v is None else f"{v:.1%}"  # noqa: E731
-            step = "" if st["median_collision_step"] is None else (
-                f" (median step {st['median_collision_step']:.0f})")
-            lines.append(f"{'':<12} still UR5e-1 collides in {st['collision_rate']:.1%}{step}; "
-                         f"policy success there {pct(st['success_if_hit'])}, "
-                         f"elsewhere {pct(st['success_otherwise'])}")
-    if any(h.get("collision_distance_mm") for h in result["hardware"].values()):
-        lines.append("(collision distances: quartiles 25/50/75 % of the tool's distance to the "
-                     f"nearest connector in the step before; success is within "
-                     f"{result['success_distance_mm']:.0f} mm)")
-    return "\n".join(lines)
 
 
 def main(argv=None) -> int:

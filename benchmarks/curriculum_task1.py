@@ -1,4 +1,5 @@
-"""Task 1 (ramp) through the CGRLS curriculum, and the no-curriculum baseline (issue 5 exp. 1, 2).
+"""Task 1 (ramp) through the CGRLS curriculum, and the no-curriculum baseline (issue 5 exp. 1, 2);
+``--task task2`` runs Task 2 (hinge track, operator, ramp; exp. 5) the same way.
 
 Curriculum (exp. 1): ``train.py``'s Task 1 run -- `mjxassembly.sac.train` with a
 `mjxassembly.curriculum.CurriculumHook` on the 8 stages of thesis Tables 3-4 / 3-5, reward R3,
@@ -15,6 +16,13 @@ Task 1's final stage from the start (thesis Fig. 29: about 0 % after 80,000 epis
     python benchmarks/curriculum_task1.py --plot-only --out runs/task1
     python benchmarks/curriculum_task1.py --quick --out /tmp/task1   # CPU smoke test
     python benchmarks/curriculum_task1.py --compare runs/a runs/b --out runs/cmp   # runs side by side
+    python benchmarks/curriculum_task1.py --task task2 --steps 4000000 --time-budget 420 \
+        --final-eval 256 --out runs/task2   # GPU: Task 2 in one sitting, then 256 episodes each
+
+``--final-eval N`` evaluates the policy at the run's end on the final stage, ``N`` fresh
+episodes per hardware (`mjxassembly.runs.evaluate`, as ``evaluate.py`` does for a run dir:
+deterministic, Wilson 95 % interval, end causes), since this script keeps no checkpoint; the
+time budget does not include it (about one compile of the episode program plus the rollouts).
 
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
 cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint
@@ -24,8 +32,9 @@ and resumes exactly: ``python train.py --task task1 --scripted-explore 0.5 --ste
 --checkpoint-interval 40000 --run-dir DIR``, later ``python train.py --resume DIR``. Writes, per mode
 (``curriculum`` / ``no_curriculum``), ``<out>/<mode>.csv`` (one row per chunk, with
 ``wall_seconds``) and ``<out>/<mode>.json`` (summary, stage entries, curriculum events), and
-``<out>/task1_curriculum.png``: success rate over the last 100 episodes vs episodes with the
-stage changes marked (both modes if both ran) and the curriculum stage vs wall minutes.
+``<out>/<task>_curriculum.png``: success rate over the last 100 episodes vs episodes with the
+stage changes marked (both modes if both ran) and the curriculum stage vs wall minutes
+(per-hardware curves of a Task 2 run: ``benchmarks/task2_hardware.py <out>/curriculum.csv``).
 """
 
 from __future__ import annotations
@@ -78,20 +87,21 @@ def run(mode: str, args, t_script: float) -> dict:
     num_envs = config.num_envs
     # the same flags -> InstallationConfig mapping as train.py's runs (R3, task observation)
     env = runs.installation_env(vars(args))
-    task1 = cgrls.load("task1")
+    task = cgrls.load(args.task)
     if mode == "curriculum":
-        hook = cgrls.CurriculumHook(task1, cgrls.CurriculumConfig(), num_envs,
+        hook = cgrls.CurriculumHook(task, cgrls.CurriculumConfig(), num_envs,
                                     set_curriculum=env.set_curriculum, causes=FAILURE_NAMES)
     else:
-        hook = sac_run.fixed_hook(final_stage_vector(task1))
+        hook = sac_run.fixed_hook(final_stage_vector(task))
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
     out = Path(args.out)
     deadline = t_script + args.time_budget if args.time_budget else None
-    rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv", deadline)
+    rows, stopped, actor_params = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv",
+                                                         deadline)
     last = rows[-1] if rows else {}
     result = {
-        "mode": mode, **sac_run.run_summary(rows, stopped, env, config, compile_s),
+        "mode": mode, "task": args.task, **sac_run.run_summary(rows, stopped, env, config, compile_s),
         "seed": args.seed, "hidden_sizes": list(config.hidden_sizes), "ur1_setback": args.ur1_setback,
         "grad_updates_per_step": config.grad_updates_per_step,
         "env_steps_planned": config.num_timesteps,
@@ -108,6 +118,9 @@ def run(mode: str, args, t_script: float) -> dict:
             "final_stage_name": hook.curriculum.stages[-1].name,
             "stage_reached": hook.curriculum.stages[int(last.get("curriculum/stage", 0))].name,
             "final_stage_success_rate": last.get("curriculum/success_rate") if at_final else None,
+            "final_stage_success_rate_per_hardware": {
+                hw: last.get(f"curriculum/success_rate/{hw}") for hw in hook.curriculum.hardware
+            } if at_final else None,
             "final_stage_window_episodes": last.get("curriculum/window_episodes") if at_final else None,
             "wall_seconds_to_98_at_final": reached_98["wall_seconds"] if reached_98 else None,
             "stage_entries": stage_entries(hook.history, rows),
@@ -116,11 +129,34 @@ def run(mode: str, args, t_script: float) -> dict:
                                   "window": hook.config.window,
                                   "stall_episodes": hook.config.stall_episodes},
         })
+    if args.final_eval:
+        result["final_eval"] = final_evaluation(
+            env, config, actor_params, hook.curriculum if mode == "curriculum" else task,
+            int(last.get("step", 0)), out, args.final_eval)
     (out / f"{mode}.json").write_text(json.dumps(result, indent=2, default=float))
     return result
 
 
-def plot(out: Path) -> Path:
+def final_evaluation(env, config, actor_params, curriculum, env_steps: int, out: Path,
+                     episodes: int) -> dict:
+    """`mjxassembly.runs.evaluate` of the run's final policy on ``curriculum``'s final stage,
+    ``episodes`` per hardware, deterministic; printed as ``evaluate.py`` prints it."""
+    from mjxassembly import runs
+
+    t0 = time.perf_counter()
+    run = runs.Run(out, env_steps, {}, config, env, actor_params, curriculum,
+                   len(curriculum.stages) - 1)
+    result = runs.evaluate(run, "final", episodes=episodes, num_envs=min(64, episodes))
+    result["wall_seconds"] = time.perf_counter() - t0
+    print(runs.format_evaluation(result))
+    return result
+
+
+TITLES = {"task1": "Task 1 (ramp), thesis Tables 3-4 / 3-5",
+          "task2": "Task 2 (hinge track, operator, ramp), thesis Tables 3-6 / 3-7"}
+
+
+def plot(out: Path, task: str = "task1") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -150,12 +186,12 @@ def plot(out: Path) -> Path:
     ax.set_xlabel("episodes")
     ax.set_ylabel("success rate (last 100 episodes)")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title("Task 1 (ramp), thesis Tables 3-4 / 3-5")
+    ax.set_title(TITLES[task])
     ax.grid(alpha=0.3)
     if data:
         ax.legend(loc="lower right")
     fig.tight_layout()
-    path = out / "task1_curriculum.png"
+    path = out / f"{task}_curriculum.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -213,8 +249,13 @@ def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98
 def main(argv=None) -> int:
     t_script = time.perf_counter()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=("task1", "task2"), default="task1",
+                   help="curriculum (thesis Tables 3-4/3-5 or 3-6/3-7); default task1")
     p.add_argument("--no-curriculum", action="store_true",
                    help="baseline: every episode from Task 1's final stage (exp. 2)")
+    p.add_argument("--final-eval", type=int, default=0, metavar="N",
+                   help="after training, evaluate the policy on N fresh final-stage episodes per "
+                        "hardware (deterministic; outside the time budget); 0: none")
     p.add_argument("--steps", type=int, default=3_000_000, help="env steps (rounded up to whole chunks)")
     p.add_argument("--time-budget", type=float,
                    help="wall seconds from the script's start (compile included) after which the "
@@ -239,6 +280,10 @@ def main(argv=None) -> int:
         args.grad_updates, args.buffer_size = 2, 4096
     if args.time_budget is not None and args.time_budget <= 0:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
+    if args.final_eval < 0:
+        p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
+    if args.no_curriculum and args.task != "task1":
+        p.error("--no-curriculum is Task 1's baseline (one top task); use --task task1")
     out = Path(args.out)
     if args.compare:
         print(plot_compare(args.compare, out, "no_curriculum" if args.no_curriculum else "curriculum"))
@@ -260,7 +305,11 @@ def main(argv=None) -> int:
                 print(f"{e['stage_name']:>6} {e['event']:>8} {e['env_steps']:>10} {e['episodes']:>9} {w:>7}")
             print(f"reached stage {r['stage_reached']} of {r['final_stage_name']}; final-stage success "
                   f"{r['final_stage_success_rate']} over {r['final_stage_window_episodes']} episodes")
-    print(plot(out))
+            per_hw = r["final_stage_success_rate_per_hardware"] or {}
+            if len(per_hw) > 1:
+                print("final-stage window per hardware: " + ", ".join(
+                    f"{hw} {v:.3f}" for hw, v in per_hw.items() if v is not None))
+    print(plot(out, args.task))
     return 0
 
 

@@ -124,7 +124,7 @@ def run_size(size: str, seeds, args, deadline) -> dict:
         policy_from = config.learning_starts if config.scripted_fraction > 0 else None
         stop = ((lambda rows: reach(rows, policy_from=policy_from)["episodes_to_30"] is not None)
                 if args.stop_at_30 else None)
-        rows, stopped = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv",
+        rows, stopped, _ = sac_run.train_recorded(env, config, hook, key, out / f"{size}_s{seed}.csv",
                                                deadline, stop)
         results[str(seed)] = {**reach(rows, policy_from=policy_from),
                               **sac_run.run_summary(rows, stopped, env, config, compile_s)}

@@ -7,8 +7,7 @@ reward_versions.py).
 - :func:`precompile`: compile the training chunk and the evaluation before the clock of a
   wall-time budget starts, and report the seconds it took.
 - :class:`Recorder`: the ``progress_fn`` of a run: CSV row per chunk with the wall seconds
-  since the run began, and a clean stop (:class:`BudgetReached`) before a chunk would end past
-  the wall budget.
+  since the run began, and a clean stop before a chunk would end past the wall budget.
 - :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
   :func:`run_summary`: the per-run fields of the result JSONs.
 - :func:`add_training_arguments`: the flags the three scripts share (env count, gradient
@@ -111,11 +110,12 @@ class Recorder:
     Each row gets ``wall_seconds`` (since ``t0``, :func:`time.perf_counter` seconds) and the
     ``extra`` columns (e.g. the seed). ``deadline``: perf-counter time by which the run must
     end (None: no budget); after a chunk, if another chunk as long as the last one would end
-    past it, :class:`BudgetReached` is raised -- the row is written first.
+    past it, :attr:`budget_reached` is set and (``raise_on_budget``) :class:`BudgetReached`
+    is raised -- the row is written first.
     """
 
     def __init__(self, csv_path: str | Path, t0: float, deadline: float | None = None,
-                 extra: Mapping[str, float] | None = None):
+                 extra: Mapping[str, float] | None = None, raise_on_budget: bool = True):
         from mjxassembly import report
 
         path = Path(csv_path)
@@ -124,6 +124,8 @@ class Recorder:
         self.deadline = deadline
         self.extra = dict(extra or {})
         self.rows: list[dict[str, Any]] = []
+        self.raise_on_budget = raise_on_budget
+        self.budget_reached = False
         self._last = time.perf_counter()
 
     def __call__(self, step: int, metrics: Mapping[str, float]) -> None:
@@ -133,7 +135,9 @@ class Recorder:
         self.sink(step, row)
         chunk, self._last = now - self._last, now
         if self.deadline is not None and now + chunk > self.deadline:
-            raise BudgetReached(f"wall budget reached after env step {step}")
+            self.budget_reached = True
+            if self.raise_on_budget:
+                raise BudgetReached(f"wall budget reached after env step {step}")
 
 
 def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None,
@@ -141,20 +145,18 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
     """``sac.train(env, config, key=key, hook=hook)`` logged by a :class:`Recorder` to a fresh
     ``csv_path`` (an old file is removed), wall seconds counted from this call. ``stop``:
     ``stop(rows) -> bool`` asked after every chunk; True ends the run there (e.g. once what
-    is measured has been reached). Returns ``(rows, stopped)``: the recorder's rows and
-    whether the wall budget ended the run."""
+    is measured has been reached); the wall budget ends it the same way. Returns ``(rows,
+    stopped, actor_params)``: the recorder's rows, whether the wall budget ended the run, and
+    the actor's parameters at its end (for an evaluation after the run)."""
     from mjxassembly.sac import train
 
     csv = Path(csv_path)
     if csv.exists():
         csv.unlink()
-    rec = Recorder(csv, time.perf_counter(), deadline)
-    try:
-        train(env, config, progress_fn=rec, key=key, hook=hook,
-              stop=None if stop is None else lambda: stop(rec.rows))
-    except BudgetReached:
-        return rec.rows, True
-    return rec.rows, False
+    rec = Recorder(csv, time.perf_counter(), deadline, raise_on_budget=False)
+    params, _ = train(env, config, progress_fn=rec, key=key, hook=hook,
+                      stop=lambda: rec.budget_reached or (stop is not None and bool(stop(rec.rows))))
+    return rec.rows, rec.budget_reached, params
 
 
 def run_summary(rows, stopped: bool, env, config, compile_seconds: float) -> dict:

@@ -127,6 +127,7 @@ def _our_config(env, episode_length, args) -> SACConfig:
         num_eval_envs=args.eval_envs,
         obs_dtype=args.obs_dtype,
         seed=args.seed,
+        fused_optimizer=args.fused_optimizer,
     )
 
 
@@ -233,6 +234,8 @@ def main(argv=None):
     p.add_argument("--eval-envs", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
+    p.add_argument("--fused-optimizer", action="store_true",
+                   help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--trace", metavar="DIR",

@@ -274,10 +274,15 @@ def check_config_compatible(
     meta: Mapping[str, Any], config: Any, run_dir: str | Path, free_fields: Collection[str] = ()
 ) -> None:
     """Raise `CheckpointError` if ``config`` (a dataclass) differs from the checkpoint's
-    config in any field except ``free_fields``."""
+    config in any field except ``free_fields``. A field the saved config lacks (added to the
+    dataclass after the checkpoint was written) counts as its default, the behaviour the run
+    had."""
     saved = meta.get("config")
     if not isinstance(saved, dict):
         raise CheckpointError(f"checkpoint in run dir {run_dir} has no config in its sidecar")
+    defaults = {f.name: f.default for f in dataclasses.fields(config)
+                if f.default is not dataclasses.MISSING}
+    saved = {**json.loads(json.dumps({k: v for k, v in defaults.items() if k not in saved})), **saved}
     current = json.loads(json.dumps(dataclasses.asdict(config)))
     diff = sorted(
         k for k in set(saved) | set(current)

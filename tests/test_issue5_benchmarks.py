@@ -85,10 +85,15 @@ def test_train_recorded_ends_where_stop_says(tmp_path):
     config = SACConfig(num_envs=2, num_timesteps=400, batch_size=4, hidden_sizes=(4,),
                        buffer_size=400, learning_starts=20, epochs_per_chunk=20, num_eval_envs=2,
                        episode_length=1)
-    rows, stopped = sac_run.train_recorded(ScriptedEnv(), config, None, jax.random.PRNGKey(0),
-                                           tmp_path / "r.csv", stop=lambda rows: len(rows) == 3)
+    rows, stopped, params = sac_run.train_recorded(ScriptedEnv(), config, None, jax.random.PRNGKey(0),
+                                                   tmp_path / "r.csv", stop=lambda rows: len(rows) == 3)
     assert not stopped and [r["step"] for r in rows] == [40, 80, 120]  # of 400
     assert len((tmp_path / "r.csv").read_text().splitlines()) == 1 + 3
+    assert jax.tree_util.tree_leaves(params)  # the actor at the stop, for an evaluation after
+    # the wall budget ends a run the same way, after the first chunk that leaves no room
+    rows, stopped, _ = sac_run.train_recorded(ScriptedEnv(), config, None, jax.random.PRNGKey(0),
+                                              tmp_path / "r.csv", deadline=0.0)
+    assert stopped and [r["step"] for r in rows] == [40]
 
 
 def test_network_size_parsing_reach_and_seed_statistics():

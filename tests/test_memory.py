@@ -1,6 +1,7 @@
 """SAC checkpoints: exact resume, atomic saves under SIGKILL, clear errors for bad checkpoints."""
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -92,6 +93,17 @@ def test_resume_with_a_different_network_names_the_run_dir(tmp_path):
     other = pendulum_config(num_timesteps=N, hidden_sizes=(32, 32))
     with pytest.raises(CheckpointError, match=f"{tmp_path}.*hidden_sizes"):
         train(PENDULUM, other, checkpoint_dir=str(tmp_path), resume=True)
+
+
+def test_a_field_newer_than_the_checkpoint_counts_as_its_default():
+    from mjxassembly.memory import check_config_compatible
+
+    config = pendulum_config(num_timesteps=N)
+    saved = json.loads(json.dumps(dataclasses.asdict(config)))
+    del saved["fused_optimizer"]  # a checkpoint from before the field existed
+    check_config_compatible({"config": saved}, config, "RUN")  # the default: the run's behaviour
+    with pytest.raises(CheckpointError, match="RUN.*fused_optimizer: saved False, now True"):
+        check_config_compatible({"config": saved}, dataclasses.replace(config, fused_optimizer=True), "RUN")
 
 
 def test_fresh_run_refuses_a_dir_with_checkpoints(tmp_path):

@@ -363,6 +363,7 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"log_std_bounds": (2.0, -5.0)}, "log_std_bounds"),
         ({"scripted_fraction": 1.5}, "scripted_fraction"),
         ({"scripted_fraction": -0.1}, "scripted_fraction"),
+        ({"fused_optimizer": "yes"}, "fused_optimizer"),
     ],
 )
 def test_config_validation(changes, message):
@@ -667,6 +668,31 @@ def test_same_seed_repeats_and_seeds_differ():
     leaves = lambda p: jax.tree.leaves(p)
     assert all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(b)))
     assert not all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(c)))
+
+
+def test_fused_optimizer_runs_the_same_adam_on_a_flat_vector():
+    # optax.flatten changes the kernels, not the arithmetic: three Adam steps of the trainer's
+    # optimisers on the same gradients give the same parameters, leaf by leaf or flat
+    config = pendulum_config(num_timesteps=1000)
+    plain = get_trainer(PENDULUM, config)
+    fused = get_trainer(PENDULUM, dataclasses.replace(config, fused_optimizer=True))
+    params = plain.init(jax.random.PRNGKey(0)).critic_params
+    keys = iter(jax.random.split(jax.random.PRNGKey(1), 3 * len(jax.tree.leaves(params))))
+    grads = [jax.tree.map(lambda p: jax.random.normal(next(keys), p.shape), params) for _ in range(3)]
+    out = []
+    for trainer in (plain, fused):
+        p, state = params, trainer.critic_opt.init(params)
+        assert float(state.hyperparams["learning_rate"]) == pytest.approx(config.learning_rate)  # set per epoch
+        for g in grads:
+            updates, state = trainer.critic_opt.update(g, state, p)
+            p = jax.tree.map(lambda a, b: a + b, p, updates)
+        out.append(p)
+    for x, y in zip(jax.tree.leaves(out[0]), jax.tree.leaves(out[1])):
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+    assert not all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(params), jax.tree.leaves(out[0])))
+    # and a run with it trains end to end
+    trained, metrics = train(PENDULUM, dataclasses.replace(config, fused_optimizer=True))
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(trained)) and metrics["env_steps"] == 1000
 
 
 def test_reach_success_is_tracked_and_learned():

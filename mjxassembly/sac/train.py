@@ -128,6 +128,10 @@ class SACConfig:
             (0: only at the end).
         max_checkpoints: checkpoints kept on disk.
         seed: seed of the run's PRNG key (when ``train`` gets no key).
+        fused_optimizer: run the actor's and the critics' Adam on one flat vector each
+            (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
+            fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
+            optimiser state's layout, so a run resumes only with the setting it was written with.
     """
 
     num_envs: int = 1
@@ -160,6 +164,7 @@ class SACConfig:
     checkpoint_interval: int = 0
     max_checkpoints: int = 3
     seed: int = 0
+    fused_optimizer: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -169,6 +174,8 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
+        if not isinstance(self.fused_optimizer, (bool, np.bool_)):
+            fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "num_eval_envs",
@@ -521,8 +528,11 @@ class Trainer:
             float(-env.action_size) if config.target_entropy is None else config.target_entropy
         )
         adam = optax.inject_hyperparams(optax.adam)
-        self.actor_opt = adam(learning_rate=config.learning_rate)
-        self.critic_opt = adam(learning_rate=config.learning_rate)
+        # optax.flatten keeps the inner state (InjectHyperparamsState) as the state, so the
+        # epoch sets the learning rate the same way either way
+        fuse = optax.flatten if config.fused_optimizer else (lambda opt: opt)
+        self.actor_opt = fuse(adam(learning_rate=config.learning_rate))
+        self.critic_opt = fuse(adam(learning_rate=config.learning_rate))
         self.alpha_opt = optax.adam(config.alpha_learning_rate)
         # LR after passing 0, 1, 2, ... thresholds (Sec. 3.5.2, Fig. 21).
         self.lr_schedule = config.learning_rate * np.cumprod((1.0,) + config.lr_factors)
