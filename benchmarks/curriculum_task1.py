@@ -232,7 +232,7 @@ def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98
     ax.set_xlabel("env steps (thousands)")
     ax.set_ylabel("success over the stage window")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title("Task 1 (ramp): the curriculum's success window")
+    ax.set_title("the curriculum's success window (1,000 episodes, restarted at each stage)")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     ax_stage.set_xlabel("env steps (thousands)")
