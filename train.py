@@ -150,11 +150,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--singularity-penalty", type=float, default=0.0, metavar="W",
                    help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
                         "0: off; InstallationConfig.singularity_penalty)")
-    from mjxassembly.scene import UR1_SETBACK_MAX
+    from mjxassembly.runs import add_ur1_setback_argument
 
-    p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
-                   help=f"move UR5e-1's base M metres (0-{UR1_SETBACK_MAX:g}) away from the frame (not the "
-                        "thesis's 1 m spacing; 0: off; InstallationConfig.ur1_setback)")
+    add_ur1_setback_argument(p)
     p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
                         "observation; 'set' = the 29 connector rows through an order-invariant "

@@ -261,11 +261,9 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
-    from mjxassembly.scene import UR1_SETBACK_MAX
+    from mjxassembly.runs import add_ur1_setback_argument
 
-    p.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
-                   help=f"UR5e-1's base M metres (0-{UR1_SETBACK_MAX:g}) further from the frame than the thesis's "
-                        "1 m spacing (InstallationConfig.ur1_setback; 0: the thesis)")
+    add_ur1_setback_argument(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")

@@ -340,9 +340,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--stage", default="final",
                         help="rollout --run: curriculum stage the episodes come from (a name, "
                              "'current' or 'final'; default final)")
-    parser.add_argument("--ur1-setback", type=float, default=0.0, metavar="M",
-                        help="without --run: UR5e-1's base M metres further from the frame "
-                             "(InstallationConfig.ur1_setback; a run keeps its own)")
+    from mjxassembly.runs import add_ur1_setback_argument
+
+    add_ur1_setback_argument(parser, "without --run only (a run keeps its own)")
     parser.add_argument("--stochastic", action="store_true",
                         help="rollout --run: sample actions instead of the policy's mean")
     args = parser.parse_args(argv)

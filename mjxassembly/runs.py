@@ -42,6 +42,19 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def add_ur1_setback_argument(parser, note: str = "") -> None:
+    """Add ``--ur1-setback M`` (`InstallationConfig.ur1_setback`, default 0 = the thesis's
+    station) to an ``argparse`` parser; ``note`` ends its help (e.g. when it applies). The
+    range is checked where the env is built (`mjxassembly.scene.check_ur1_setback`)."""
+    from mjxassembly.scene import UR1_SETBACK_MAX
+
+    parser.add_argument(
+        "--ur1-setback", type=float, default=0.0, metavar="M",
+        help=f"move UR5e-1's base M metres (0-{UR1_SETBACK_MAX:g}) away from the frame, beyond the "
+             "thesis's 1 m spacing (InstallationConfig.ur1_setback; 0: the thesis's station)"
+             + (f"; {note}" if note else ""))
+
+
 def installation_env(args: Mapping[str, Any], engine: str | None = None):
     """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``
     under ``"args"``, older ones read by `upgrade_args`); ``engine`` overrides the run's (None:
