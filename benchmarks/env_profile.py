@@ -20,7 +20,8 @@ of its StableHLO module (lines, a proxy for the XLA graph) and its run time (bes
 The parts use the env's private methods, so this script follows the env's structure.
 
 ``--trace DIR`` also records a device profile (``jax.profiler``, with a Perfetto JSON) of
-``--repeats`` calls of the whole step (or of each of ``--trace-parts``, into ``DIR/<part>``) and splits its kernel time by the step's named scopes
+``--repeats`` calls of the whole step (or of each of ``--trace-parts``, into ``DIR/<part>``)
+and splits its kernel time by the step's named scopes
 (``mjxassembly.envs.installation.STEP_SCOPES``, the step's ``jax.named_scope`` blocks; the
 split is ``benchmarks/trace_split.py``). Reported per call: wall ms, kernel ms and kernel
 launches per scope, and the wall time no kernel covers (launch gaps, host syncs of loop
@@ -156,10 +157,7 @@ def main(argv=None) -> int:
               f"{t['kernel_ms']:.2f} ms, not covered by a kernel {t['uncovered_ms']:.2f} ms per call")
         dev = t["device"]
         if dev is not None:  # a GPU trace: everything its streams ran, named or not
-            print(f"device streams: busy {dev['busy_ms']:.2f} ms (union), idle {dev['idle_ms']:.2f} ms, "
-                  f"{dev['events']:.0f} events; without an HLO op {dev['unattributed']['events']:.0f} "
-                  f"({dev['unattributed']['ms']:.2f} ms); memcpy {dev['memcpy']['events']:.0f} "
-                  f"({dev['memcpy']['ms']:.2f} ms) per call")
+            print(trace_split.describe_device(dev))
         print(f"{'scope':14} {'kernel ms':>10} {'launches':>9}")
         for name, row in t["scopes"].items():
             ops = ", ".join(f"{op} {ms:.2f}" for op, ms in row["top_ops"][:4])

@@ -30,10 +30,6 @@ FIXED_TOOL = {"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}
 [0.06, 0.03, 0] and the sucker pointed at the hardware surface perpendicularly'."""
 
 
-class BudgetReached(Exception):
-    """Raised by :class:`Recorder` after the last chunk that fits the wall budget."""
-
-
 def add_training_arguments(parser) -> None:
     """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size``, ``--engine``,
     ``--shaping-target``, ``--connector-order``, ``--network`` and ``--scripted-explore`` (defaults:
@@ -110,12 +106,12 @@ class Recorder:
     Each row gets ``wall_seconds`` (since ``t0``, :func:`time.perf_counter` seconds) and the
     ``extra`` columns (e.g. the seed). ``deadline``: perf-counter time by which the run must
     end (None: no budget); after a chunk, if another chunk as long as the last one would end
-    past it, :attr:`budget_reached` is set and (``raise_on_budget``) :class:`BudgetReached`
-    is raised -- the row is written first.
+    past it, :attr:`budget_reached` is set (the row is written first), which
+    :func:`train_recorded` hands to ``sac.train`` as its ``stop``.
     """
 
     def __init__(self, csv_path: str | Path, t0: float, deadline: float | None = None,
-                 extra: Mapping[str, float] | None = None, raise_on_budget: bool = True):
+                 extra: Mapping[str, float] | None = None):
         from mjxassembly import report
 
         path = Path(csv_path)
@@ -124,7 +120,6 @@ class Recorder:
         self.deadline = deadline
         self.extra = dict(extra or {})
         self.rows: list[dict[str, Any]] = []
-        self.raise_on_budget = raise_on_budget
         self.budget_reached = False
         self._last = time.perf_counter()
 
@@ -136,8 +131,6 @@ class Recorder:
         chunk, self._last = now - self._last, now
         if self.deadline is not None and now + chunk > self.deadline:
             self.budget_reached = True
-            if self.raise_on_budget:
-                raise BudgetReached(f"wall budget reached after env step {step}")
 
 
 def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None,
@@ -153,7 +146,7 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
     csv = Path(csv_path)
     if csv.exists():
         csv.unlink()
-    rec = Recorder(csv, time.perf_counter(), deadline, raise_on_budget=False)
+    rec = Recorder(csv, time.perf_counter(), deadline)
     params, _ = train(env, config, progress_fn=rec, key=key, hook=hook,
                       stop=lambda: rec.budget_reached or (stop is not None and bool(stop(rec.rows))))
     return rec.rows, rec.budget_reached, params

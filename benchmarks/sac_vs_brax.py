@@ -305,17 +305,15 @@ def _trace_report(env, episode_length, args, sides) -> dict:
         mods = {m: per_1k(r) for m, r in trace_split.modules(events).items()}
         total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
         # everything the device streams ran, named or not, per 1k env steps (the traced run
-        # includes its compile, so only the device's side is per step: no idle time)
-        dev = trace_split.device_activity(events, args.steps / 1000.0, 0.0)
+        # includes its compile, so there is no idle time per step)
+        dev = trace_split.device_activity(events, args.steps / 1000.0, None)
         report[side] = {"trace": path, "total": total, "modules": mods, "device": dev}
         print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
               f"{total['kernel_ms_per_1k']:.1f} kernel ms per 1k env steps; costliest modules: "
               + ", ".join(f"{m} {r['kernel_ms_per_1k']:.1f} ms / {r['launches_per_1k']:.0f}"
                           for m, r in list(mods.items())[:3]))
         if dev is not None:
-            print(f"  device streams per 1k env steps: busy {dev['busy_ms']:.1f} ms (union), "
-                  f"{dev['events']:.0f} events, {dev['unattributed']['events']:.0f} without an HLO op, "
-                  f"{dev['memcpy']['events']:.0f} memcpy")
+            print("  " + trace_split.describe_device(dev, "1k env steps"))
         if side == "ours":
             trainer = get_trainer(env, _our_config(env, episode_length, args))
             # Chunks of different lengths share the module name (and their ops' names), so

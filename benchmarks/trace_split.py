@@ -90,10 +90,11 @@ def _op_events(trace_events):
     return _leaves(device or ops)
 
 
-def device_activity(trace_events, calls: int, wall_s: float) -> dict | None:
+def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | None:
     """Everything the trace's device processes (``/device:``) ran, per call, whether or not an
     event names an HLO op: ``events``; ``busy_ms``, the union of their intervals over all
-    streams; ``idle_ms``, the wall time no device event covers (host work, launch gaps, syncs);
+    streams; ``idle_ms``, the wall time no device event covers (host work, launch gaps, syncs;
+    None without a ``wall_s``, e.g. for a trace that spans a compile);
     ``unattributed`` (events without ``hlo_op``, e.g. library kernels or copies the split by
     scope cannot place) and ``memcpy`` (copies, e.g. a ``while`` predicate to the host), each
     ``{"events", "ms"}``. ``None`` when the trace has no device process (XLA:CPU)."""
@@ -115,11 +116,20 @@ def device_activity(trace_events, calls: int, wall_s: float) -> dict | None:
     def tally(sel):
         return {"events": len(sel) / calls, "ms": sum(float(e.get("dur", 0.0)) for e in sel) / 1e3 / calls}
 
-    wall_ms = 1e3 * wall_s / calls
     busy_ms = busy / 1e3 / calls
-    return {"events": len(evs) / calls, "busy_ms": busy_ms, "idle_ms": wall_ms - busy_ms,
+    return {"events": len(evs) / calls, "busy_ms": busy_ms,
+            "idle_ms": None if wall_s is None else 1e3 * wall_s / calls - busy_ms,
             "unattributed": tally([e for e in evs if "hlo_op" not in e.get("args", {})]),
             "memcpy": tally([e for e in evs if "memcpy" in e.get("name", "").lower()])}
+
+
+def describe_device(dev: dict, per: str = "call") -> str:
+    """One line of `device_activity`'s result, its numbers per ``per``."""
+    idle = "" if dev["idle_ms"] is None else f", idle {dev['idle_ms']:.2f} ms"
+    return (f"device streams per {per}: busy {dev['busy_ms']:.2f} ms (union){idle}, "
+            f"{dev['events']:.0f} events; without an HLO op {dev['unattributed']['events']:.0f} "
+            f"({dev['unattributed']['ms']:.2f} ms); memcpy {dev['memcpy']['events']:.0f} "
+            f"({dev['memcpy']['ms']:.2f} ms)")
 
 
 def kernel_events(trace_events, module: str):

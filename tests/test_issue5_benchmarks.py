@@ -63,14 +63,15 @@ def test_recorder_stops_before_a_chunk_would_pass_the_deadline(tmp_path, monkeyp
     rec = sac_run.Recorder(tmp_path / "a.csv", 0.0, deadline=25.0)
     clock[0] = 10.0
     rec(10, {"x": 1.0})  # 20 <= 25: goes on
+    assert not rec.budget_reached
     clock[0] = 20.0
-    with pytest.raises(sac_run.BudgetReached):  # the next chunk would end at 30 > 25
-        rec(20, {"x": 2.0})
+    rec(20, {"x": 2.0})  # the next chunk would end at 30 > 25
+    assert rec.budget_reached
     clock[0] = 0.0
     late = sac_run.Recorder(tmp_path / "b.csv", 0.0, deadline=15.0)
     clock[0] = 10.0
-    with pytest.raises(sac_run.BudgetReached):  # 10 + 10 > 15, although 10 < 15
-        late(10, {"x": 1.0})
+    late(10, {"x": 1.0})  # 10 + 10 > 15, although 10 < 15
+    assert late.budget_reached
     assert [r["wall_seconds"] for r in rec.rows] == [10.0, 20.0]
     assert late.rows[0]["x"] == 1.0 and (tmp_path / "b.csv").read_text().startswith("step,x,wall_seconds")
 
