@@ -140,7 +140,11 @@ def kernel_events(trace_events, module: str):
 
 def _leaves(events):
     """The events that enclose no other event of their thread (a host ``while`` op's event
-    spans its body's ops; counting both would count the body twice)."""
+    spans its body's ops; counting both would count the body twice).
+
+    Enclosing means containing the next event whole. Consecutive kernels of a GPU stream
+    overlap by up to a few microseconds in the trace's timestamps (CUDA-graph kernels); an
+    overlap that ends later is not a nesting, and both events count."""
     by_thread = defaultdict(list)
     for e in events:
         by_thread[(e["pid"], e["tid"])].append(e)
@@ -148,7 +152,8 @@ def _leaves(events):
     for evs in by_thread.values():
         evs.sort(key=lambda e: (e["ts"], -e.get("dur", 0.0)))
         for e, nxt in zip(evs, evs[1:] + [None]):
-            if nxt is None or nxt["ts"] >= e["ts"] + e.get("dur", 0.0):
+            end = e["ts"] + e.get("dur", 0.0)
+            if nxt is None or nxt["ts"] >= end or nxt["ts"] + nxt.get("dur", 0.0) > end:
                 out.append(e)
     return out
 

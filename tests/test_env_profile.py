@@ -19,6 +19,15 @@ def test_leaves_drop_an_event_that_encloses_others():
     assert sorted(got) == [("after", 2.0), ("body_a", 3.0), ("body_b", 4.0), ("other_thread", 5.0)]
 
 
+def test_leaves_keep_kernels_whose_timestamps_overlap_without_nesting():
+    # an H100 trace of the env step: consecutive CUDA-graph kernels of one stream overlap by
+    # ~0.3 us (up to 1.6); dropping the earlier one of each pair lost 90 % of the kernel time
+    ev = lambda ts, dur, name: {"ph": "X", "pid": 1, "tid": 14, "ts": ts, "dur": dur,  # noqa: E731
+                                "name": name, "args": {"hlo_module": "m", "hlo_op": name}}
+    events = [ev(0.0, 2.0, "a"), ev(1.7, 3.0, "b"), ev(4.5, 1.0, "c"), ev(6.0, 1.0, "d")]
+    assert sorted(trace_split.kernel_events(events, "m")) == [("a", 2.0), ("b", 3.0), ("c", 1.0), ("d", 1.0)]
+
+
 def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
     def f(x):
         with jax.named_scope("physics"):  # three transcendentals per element of 512 x 512
