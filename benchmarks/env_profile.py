@@ -162,6 +162,9 @@ def main(argv=None) -> int:
         for name, row in t["scopes"].items():
             ops = ", ".join(f"{op} {ms:.2f}" for op, ms in row["top_ops"][:4])
             print(f"{name:14} {row['kernel_ms']:10.2f} {row['launches']:9.0f}  {ops}")
+        print("kernel ms by launches per call (substeps: once per substep; 1: the step's own logic)")
+        print("  " + ", ".join(f"{r['launches_per_call']:g}x: {r['kernel_ms']:.2f} ({r['ops']} ops)"
+                               for r in t["repeats"][:10]))
     if args.out:
         meta = {"command": " ".join(sys.argv), "date": time.strftime("%Y-%m-%d"),
                 "device": str(jax.devices()[0]), "jax": jax.__version__, "engine": args.engine,

@@ -176,6 +176,24 @@ def scope_table(events, scopes: dict[str, str], calls: int, wall_s: float) -> di
                        for k in sorted(ms, key=ms.get, reverse=True)}}
 
 
+def repeat_table(events, calls: int) -> list[dict]:
+    """Kernel time per call grouped by how often an op runs per call (``events``:
+    `kernel_events`), costliest first: ``{"launches_per_call", "ops", "kernel_ms"}``. Without
+    scope metadata this still places an op: in a step of ``n`` substeps, ops run ``n`` times
+    are the substep loop's, ops run once the step's own logic, other counts inner loops
+    (a solver's iterations, taken as the batch's worst env under vmap)."""
+    count, ms = defaultdict(int), defaultdict(float)
+    for name, dur in events:
+        count[name] += 1
+        ms[name] += dur / 1e3 / calls
+    rows = defaultdict(lambda: {"ops": 0, "kernel_ms": 0.0})
+    for name, n in count.items():
+        row = rows[round(n / calls, 1)]
+        row["ops"] += 1
+        row["kernel_ms"] += ms[name]
+    return [{"launches_per_call": k, **v} for k, v in sorted(rows.items(), key=lambda kv: -kv[1]["kernel_ms"])]
+
+
 def top_ops(op_ms, scope: str, n: int = 8) -> list:
     """The ``n`` costliest ``[op, ms per call]`` of ``scope``."""
     rows = sorted(((name, t) for (sc, name), t in op_ms.items() if sc == scope), key=lambda r: -r[1])
@@ -218,6 +236,7 @@ def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dic
         raise RuntimeError(f"the trace under {out_dir} has no executed ops of module {module}")
     return {"module": module, "trace": path,
             **scope_table(events, op_scopes(hlo_text, scopes), calls, wall_s),
+            "repeats": repeat_table(events, calls),
             "device": device_activity(trace_events, calls, wall_s)}
 
 

@@ -28,6 +28,14 @@ def test_leaves_keep_kernels_whose_timestamps_overlap_without_nesting():
     assert sorted(trace_split.kernel_events(events, "m")) == [("a", 2.0), ("b", 3.0), ("c", 1.0), ("d", 1.0)]
 
 
+def test_repeat_table_groups_ops_by_launches_per_call():
+    # 2 calls: "body" ran 3x a call (a loop), "once" 1x; "body2" shares body's class
+    events = [("body", 10.0)] * 6 + [("body2", 1.0)] * 6 + [("once", 4.0)] * 2
+    rows = trace_split.repeat_table(events, calls=2)
+    assert rows == [{"launches_per_call": 3, "ops": 2, "kernel_ms": pytest.approx(0.033)},
+                    {"launches_per_call": 1, "ops": 1, "kernel_ms": pytest.approx(0.004)}]
+
+
 def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
     def f(x):
         with jax.named_scope("physics"):  # three transcendentals per element of 512 x 512
