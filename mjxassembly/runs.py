@@ -115,7 +115,8 @@ def _inference(sac, env) -> Policy:
 
 
 def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = None) -> Run:
-    """Load the policy of a ``train.py`` run dir at checkpoint ``step`` (default: the newest).
+    """Load the policy of a ``train.py`` run dir at checkpoint ``step`` (default: the newest),
+    or of a policy dir (:func:`save_policy`; ``step`` must then be its own or None).
 
     ``engine``: physics engine of the rebuilt env (None: the run's setting, i.e. by device
     unless the run forced one).
@@ -128,6 +129,8 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
     from mjxassembly.sac import SACConfig
 
     run_dir = Path(run_dir)
+    if (run_dir / POLICY_FILE).is_file():
+        return _load_policy(run_dir, step, engine)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
@@ -160,6 +163,49 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
                                        cstate["insertions"])
     return Run(run_dir, int(step), record, sac, env, restored["actor_params"], curriculum,
                int(cstate["stage"]))
+
+
+POLICY_FILE = "policy.json"
+"""A policy dir (:func:`save_policy`) holds this file and ``actor.msgpack``; `load_run` reads it
+as it reads a run dir (``evaluate.py DIR`` works on either)."""
+
+
+def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: str, step: int,
+                stage: int, insertions: list[int], actor_params) -> Path:
+    """Write the actor of an installation run without its checkpoint: ``actor.msgpack`` (the
+    parameters, `flax.serialization`) and ``policy.json`` (the flags that build the env, the
+    `SACConfig`, the curriculum ``task`` with its stall ``insertions`` and the ``stage`` and
+    env ``step`` it reached). About 1 MB for 400 x 300, where a checkpoint with its replay buffer
+    is gigabytes: what a GPU run brings back to be evaluated on a CPU. Returns the dir."""
+    from flax import serialization
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "actor.msgpack").write_bytes(serialization.to_bytes(jax.device_get(actor_params)))
+    record = {"env": "installation", "task": task, "step": int(step), "stage": int(stage),
+              "insertions": [int(i) for i in insertions], "args": dict(args),
+              "sac": dataclasses.asdict(sac)}
+    (directory / POLICY_FILE).write_text(json.dumps(record, indent=2, default=str))
+    return directory
+
+
+def _load_policy(directory: Path, step: int | None, engine: str | None) -> Run:
+    from flax import serialization
+
+    from mjxassembly import curriculum as cgrls
+    from mjxassembly.memory import CheckpointError
+    from mjxassembly.sac import SACConfig
+
+    record = json.loads((directory / POLICY_FILE).read_text())
+    if step is not None and step != record["step"]:
+        raise CheckpointError(f"policy dir {directory} holds env step {record['step']} only, not {step}")
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v
+                       for k, v in record["sac"].items() if k in fields})
+    params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
+    curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
+    return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine),
+               jax.tree.map(jnp.asarray, params), curriculum, int(record["stage"]))
 
 
 def resolve_stage(run: Run, stage: str | int | None) -> int:

@@ -143,6 +143,26 @@ def test_load_run_rebuilds_the_curriculum_of_the_checkpoint(task2_run, task2_loa
         np.testing.assert_array_equal(np.asarray(a), b)
 
 
+def test_a_policy_dir_loads_as_its_run_did(task2_loaded, tmp_path):
+    # curriculum_task1.py keeps no checkpoint; it writes the actor alone, which load_run (and
+    # so evaluate.py) reads like a run dir
+    run = task2_loaded
+    d = runs.save_policy(tmp_path / "policy", sac=run.sac, args=run.record["args"], task="task2",
+                         step=run.step, stage=run.stage, insertions=[2], actor_params=run.actor_params)
+    assert (d / "actor.msgpack").stat().st_size < 100_000
+    back = runs.load_run(d)
+    assert (back.step, back.stage, back.sac) == (run.step, run.stage, run.sac)
+    assert [s.name for s in back.curriculum.stages] == [s.name for s in run.curriculum.stages]
+    assert back.env.physics.engine == "c" and back.env.config == run.env.config
+    assert jax.tree.structure(back.actor_params) == jax.tree.structure(run.actor_params)
+    for a, b in zip(jax.tree.leaves(run.actor_params), jax.tree.leaves(back.actor_params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    obs = jnp.linspace(-1.0, 1.0, 234)
+    np.testing.assert_array_equal(np.asarray(back.policy(obs)), np.asarray(run.policy(obs)))
+    with pytest.raises(CheckpointError, match="holds env step 500 only"):
+        runs.load_run(d, step=600)
+
+
 @pytest.fixture(scope="module")
 def final_evaluation(task2_loaded):
     """Two episodes per hardware of the final stage (one round of two envs), with the still-arm
