@@ -108,6 +108,15 @@ class Run:
         return self.curriculum.stages[index].name
 
 
+def _sac_config(record: Mapping[str, Any]):
+    """The `SACConfig` saved under ``record["sac"]`` (fields it lacks take their defaults)."""
+    from mjxassembly.sac import SACConfig
+
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    return SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
+                        for k, v in record["sac"].items() if k in fields})
+
+
 def _inference(sac, env) -> Policy:
     from mjxassembly.sac import make_inference_fn
 
@@ -126,7 +135,6 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
             message names the run dir and the steps there are.
     """
     from mjxassembly.memory import CheckpointError, SACCheckpointer
-    from mjxassembly.sac import SACConfig
 
     run_dir = Path(run_dir)
     if (run_dir / POLICY_FILE).is_file():
@@ -135,9 +143,7 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
     record = json.loads(config_path.read_text())
-    fields = {f.name for f in dataclasses.fields(SACConfig)}
-    sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
-                       for k, v in record["sac"].items() if k in fields})
+    sac = _sac_config(record)
     args = record.get("args", {})
     is_installation = record.get("env", args.get("env")) == "installation"
     parts = (("actor_params",), ("extra", "state")) if is_installation else (("actor_params",),)
@@ -194,14 +200,11 @@ def _load_policy(directory: Path, step: int | None, engine: str | None) -> Run:
 
     from mjxassembly import curriculum as cgrls
     from mjxassembly.memory import CheckpointError
-    from mjxassembly.sac import SACConfig
 
     record = json.loads((directory / POLICY_FILE).read_text())
     if step is not None and step != record["step"]:
         raise CheckpointError(f"policy dir {directory} holds env step {record['step']} only, not {step}")
-    fields = {f.name for f in dataclasses.fields(SACConfig)}
-    sac = SACConfig(**{k: tuple(v) if isinstance(v, list) else v
-                       for k, v in record["sac"].items() if k in fields})
+    sac = _sac_config(record)
     params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
     curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
     return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine),
