@@ -7,10 +7,17 @@ For each engine and batch size this times, after a warm-up run of the compiled p
   reward, done logic and the draw-ahead auto-reset (``ik_iterations_per_step`` IK iterations
   of the draw in progress and one physics forward pass per step);
 * ``physics``: ``lax.scan`` of ``jax.vmap(physics.Model.step)`` with the same ``substeps`` and
-  a constant control, from the env's own reset states.
+  a constant control, from the env's own reset states;
+* ``replay`` (``--replay``): the env's own physics alone -- ``InstallationEnv._step_physics``
+  (the substeps and the draw check) on the inputs a recorded rollout gave it at each step
+  (state, joint targets, draws; the same random actions as the timed env run). Reset states
+  with a held control rest without contacts, so the ``physics`` baseline never runs MJX's
+  constraint solver, which a batch of running envs does whenever one of them touches
+  something (a vmapped solver loops as long as its worst env). ``env / replay`` is the cost of
+  the task logic alone.
 
-and reports control steps/s of both, physics steps/s (x substeps), ``env / physics`` (the
-issue's target: >= 70 %) and the compile time (``jit(...).lower(...).compile()``) of the
+and reports control steps/s of each, physics steps/s (x substeps), ``env / physics`` (the
+issue's target: >= 70 %), ``env / replay`` with ``--replay`` and the compile time (``jit(...).lower(...).compile()``) of the
 three programs of a row: ``jit(vmap(reset))``, the env scan and the physics scan. All rows'
 programs are lowered first and compiled by ``--compile-threads`` threads at once (XLA compiles
 outside the GIL, so on a many-core host the rows' compiles overlap; per-program compile times
@@ -50,8 +57,9 @@ def _time(fn, *args, repeats):
     return best
 
 
-def lower_row(env, batch: int, steps: int, substeps: int) -> dict:
-    """The three programs of one row, lowered (not compiled) for ``batch`` envs."""
+def lower_row(env, batch: int, steps: int, substeps: int, replay: bool = False) -> dict:
+    """The programs of one row, lowered (not compiled) for ``batch`` envs: three, and with
+    ``replay`` a recording rollout and the replay of its physics."""
     keys = jax.ShapeDtypeStruct((batch, 2), jnp.uint32)
     reset = jax.jit(jax.vmap(env.reset))
     state = jax.eval_shape(reset, keys)
@@ -72,11 +80,35 @@ def lower_row(env, batch: int, steps: int, substeps: int) -> dict:
         d, _ = jax.lax.scan(body, data, None, length=steps)
         return d.qpos
 
-    return {
+    key = jax.ShapeDtypeStruct((2,), jnp.uint32)
+    programs = {
         "reset": reset.lower(keys),
-        "env": jax.jit(env_run).lower(state, jax.ShapeDtypeStruct((2,), jnp.uint32)),
+        "env": jax.jit(env_run).lower(state, key),
         "physics": jax.jit(physics_run).lower(state.data),
     }
+    if replay:
+        def record_run(state, key):
+            # env_run's actions (same keys), and what each step handed its physics
+            def body(s, k):
+                a = jax.random.uniform(k, (batch, 6), minval=-1.0, maxval=1.0)
+                q_cmd, *_, draws, _, _ = jax.vmap(env._controls)(
+                    s, jnp.clip(a, -1.0, 1.0))
+                inputs = (s.data, jax.vmap(env._ctrl)(q_cmd), draws)
+                return jax.vmap(env.step)(s, a), inputs
+            return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
+
+        def replay_run(inputs):
+            def body(total, x):
+                data, draws_data = jax.vmap(env._step_physics)(*x)
+                # every output in the sum, so XLA keeps all of the physics
+                leaves = jax.tree.leaves((data, draws_data))
+                return total + sum(jnp.sum(leaf.astype(jnp.float32)) for leaf in leaves), None
+            return jax.lax.scan(body, jnp.zeros(()), inputs)[0]
+
+        programs["record"] = jax.jit(record_run).lower(state, key)
+        recorded = jax.eval_shape(record_run, state, key)
+        programs["replay"] = jax.jit(replay_run).lower(recorded)
+    return programs
 
 
 def _compile(lowered):
@@ -96,6 +128,12 @@ def run_row(compiled: dict, engine: str, batch: int, steps: int, substeps: int, 
     t_phys = _time(compiled["physics"], state.data, repeats=repeats)
     env_sps = batch * steps / t_env
     phys_sps = batch * steps / t_phys
+    replay = {}
+    if "replay" in compiled:
+        recorded = compiled["record"](state, jax.random.PRNGKey(seed + 1))
+        replay_sps = batch * steps / _time(compiled["replay"], recorded, repeats=repeats)
+        del recorded
+        replay = {"replay_control_steps_per_s": replay_sps, "env_over_replay": env_sps / replay_sps}
     return {
         "engine": engine,
         "batch": batch,
@@ -105,6 +143,7 @@ def run_row(compiled: dict, engine: str, batch: int, steps: int, substeps: int, 
         "physics_control_steps_per_s": phys_sps,
         "physics_steps_per_s": phys_sps * substeps,
         "env_over_physics": env_sps / phys_sps,
+        **replay,
         "first_reset_s": reset_s,
     }
 
@@ -118,6 +157,9 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs (best is kept)")
     parser.add_argument("--compile-threads", type=int, default=1,
                         help="programs compiled at once (3 per row)")
+    parser.add_argument("--replay", action="store_true",
+                        help="also time the env's own physics replayed on a recorded rollout's inputs "
+                             "(two more programs per row)")
     parser.add_argument("--out", help="write the rows as JSON here")
     args = parser.parse_args(argv)
     if args.compile_threads < 1:
@@ -132,9 +174,9 @@ def main(argv=None) -> int:
     lower_s = {}
     for e, b in rows_spec:
         t0 = time.perf_counter()
-        lowered[e, b] = lower_row(envs[e], b, args.steps, args.substeps)
+        lowered[e, b] = lower_row(envs[e], b, args.steps, args.substeps, args.replay)
         lower_s[e, b] = time.perf_counter() - t0
-    jobs = [(row, name) for row in rows_spec for name in ("env", "physics", "reset")]
+    jobs = [(row, name) for row in rows_spec for name in lowered[row]]
     with concurrent.futures.ThreadPoolExecutor(args.compile_threads) as pool:
         results = list(pool.map(lambda job: _compile(lowered[job[0]][job[1]]), jobs))
     compiled = {row: {} for row in rows_spec}
@@ -158,6 +200,10 @@ def main(argv=None) -> int:
               f"{row['physics_control_steps_per_s']:12.0f} {row['physics_steps_per_s']:13.0f} "
               f"{100 * row['env_over_physics']:8.1f}% {row['lower_s']:8.1f} {c['env']:15.1f} "
               f"{c['physics']:6.1f} {c['reset']:6.1f}", flush=True)
+        if "env_over_replay" in row:
+            print(f"{'':6} {'':7} replay of the env's own physics: {row['replay_control_steps_per_s']:.0f} "
+                  f"ctrl/s, env/replay {100 * row['env_over_replay']:.1f}% "
+                  f"(compile record {c['record']:.1f} s, replay {c['replay']:.1f} s)", flush=True)
     print(f"total {time.perf_counter() - t_start:.1f} s")
     if args.out:
         meta = {

@@ -849,3 +849,21 @@ def test_render_video_with_osmesa(tmp_path):
         pytest.skip("no OpenGL (osmesa) here: " + res.stderr.strip().splitlines()[-1])
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "v.gif").stat().st_size > 0
+
+
+def test_step_physics_alone_replays_what_a_step_simulated(env, fns):
+    # benchmarks/env_throughput.py --replay times `_step_physics` on the inputs `_controls`
+    # gives: together they must be the step's own physics (a running env's next state)
+    reset, step = fns
+    state = reset(_keys(7))
+    action = jnp.tile(jnp.array([0.4, -0.2, 0.3, 0.1, 0.0, -0.1]), (B, 1))
+    nxt = step(state, action)
+    q_cmd, *_, draws, _, _ = jax.vmap(env._controls)(state, action)
+    data, draws_data = jax.jit(jax.vmap(env._step_physics))(state.data, jax.vmap(env._ctrl)(q_cmd), draws)
+    running = np.asarray(nxt.done) == 0
+    assert running.any()
+    for field in ("qpos", "qvel", "site_xpos"):
+        np.testing.assert_array_equal(np.asarray(getattr(data, field))[running],
+                                      np.asarray(getattr(nxt.data, field))[running])
+    np.testing.assert_array_equal(np.asarray(nxt.task.episode.q_cmd)[running], np.asarray(q_cmd)[running])
+    assert jax.tree.structure(draws_data) == jax.tree.structure(jax.vmap(jax.vmap(env._forward))(draws))

@@ -1323,38 +1323,13 @@ class InstallationEnv(Env):
             raise ValueError(f"action must have shape (6,) per environment, got {action.shape}")
         action = jnp.clip(jnp.where(jnp.isfinite(action), action, 0.0), -1.0, 1.0)
 
-        with jax.named_scope("arm_ik"):
-            # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
-            twist1 = jnp.concatenate([action[:3] * cfg.max_linear_speed, action[3:] * cfg.max_angular_speed])
-            if cfg.frame == "tool":  # tool axes -> world axes, about the tool centre either way
-                r_tool = state.data.site_xmat[geo.tool_site]
-                twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
-            q1, q2 = ep.q_cmd[:6], ep.q_cmd[6:]
-            # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
-            step_n = ep.step + 1
-            length = jnp.linalg.norm(ep.ur2_goal - ep.ur2_start)
-            progress = jnp.clip(step_n * self.dt * cfg.ur2_speed / jnp.maximum(length, 1e-9), 0.0, 1.0)
-            target2 = ep.ur2_start + progress * (ep.ur2_goal - ep.ur2_start)
-            pos2, rot2 = kinematics.fk(self.chain2, q2)
-            twist2 = jnp.concatenate([target2 - pos2, spatial.orientation_error(ep.ur2_rot, rot2)]) / self.dt
-            qdot, ok, ik_info = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
-                self._chains_step, ep.q_cmd.reshape(2, 6), jnp.stack([twist1, twist2]))
-            ok1, ok2 = ok[0], ok[1]
-            ik_code = ik_info.code.astype(jnp.int32)
-            q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
-            q1_new = q_cmd[:6]
-        with jax.named_scope("draw_ik"):
-            # The draws in progress get their IK iterations, then their check rides along in the
-            # physics loop (the next episode's start, see the module docstring).
-            ts = state.task
-            draws, decided, draw_ok = jax.vmap(self._advance)(ts.draws)
+        step_n = ep.step + 1
+        q1 = ep.q_cmd[:6]
+        q_cmd, ok1, ok2, ik_code, draws, decided, draw_ok = self._controls(state, action)
+        q1_new = q_cmd[:6]
+        ts = state.task
         with jax.named_scope("physics"):
-            if self._fuse_draw_check:
-                data, draws_data = self._physics_with_draws(
-                    state.data, self._ctrl(q_cmd), self._unforwarded(draws, state.data))
-            else:
-                data = self.physics.step(state.data, self._ctrl(q_cmd), cfg.substeps)
-                draws_data = jax.vmap(self._forward)(draws)
+            data, draws_data = self._step_physics(state.data, self._ctrl(q_cmd), draws)
 
         # Outcome of the transition.
         with jax.named_scope("observe"):
@@ -1449,6 +1424,45 @@ class InstallationEnv(Env):
             task=TaskState(episode=next_episode, pending=pending, pending_fresh=pending_fresh,
                            pending_rejections=acc_next, draws=draws),
         )
+
+    def _controls(self, state: State, action: jax.Array):
+        """What a `step` commands before its physics, from the clipped ``action``: ``(q_cmd
+        [12] the joint targets of both arms, ok1, ok2 (each arm's velocity IK succeeded),
+        ik_code [2] their IK failure codes, the draws after this step's IK iterations, decided,
+        draw_ok)``."""
+        cfg, geo, ep = self.config, self._geo, state.task.episode
+        with jax.named_scope("arm_ik"):
+            # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
+            twist1 = jnp.concatenate([action[:3] * cfg.max_linear_speed, action[3:] * cfg.max_angular_speed])
+            if cfg.frame == "tool":  # tool axes -> world axes, about the tool centre either way
+                r_tool = state.data.site_xmat[geo.tool_site]
+                twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
+            q2 = ep.q_cmd[6:]
+            # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
+            step_n = ep.step + 1
+            length = jnp.linalg.norm(ep.ur2_goal - ep.ur2_start)
+            progress = jnp.clip(step_n * self.dt * cfg.ur2_speed / jnp.maximum(length, 1e-9), 0.0, 1.0)
+            target2 = ep.ur2_start + progress * (ep.ur2_goal - ep.ur2_start)
+            pos2, rot2 = kinematics.fk(self.chain2, q2)
+            twist2 = jnp.concatenate([target2 - pos2, spatial.orientation_error(ep.ur2_rot, rot2)]) / self.dt
+            qdot, ok, ik_info = jax.vmap(functools.partial(kinematics.velocity_ik, config=self._ik_step))(
+                self._chains_step, ep.q_cmd.reshape(2, 6), jnp.stack([twist1, twist2]))
+            q_cmd = ep.q_cmd + qdot.reshape(-1) * self.dt
+        with jax.named_scope("draw_ik"):
+            # The draws in progress get their IK iterations, then their check rides along in the
+            # physics loop (the next episode's start, see the module docstring).
+            draws, decided, draw_ok = jax.vmap(self._advance)(state.task.draws)
+        return q_cmd, ok[0], ok[1], ik_info.code.astype(jnp.int32), draws, decided, draw_ok
+
+    def _step_physics(self, data: physics.PhysicsState, ctrl: jax.Array, draws):
+        """All the physics of one `step`: ``substeps`` substeps of the running env holding
+        ``ctrl``, and the forward pass of each draw at its configuration (the next episode's
+        start check). Returns ``(the env's physics state after the substeps, the draws'
+        physics states)``. ``benchmarks/env_throughput.py`` replays it alone on a rollout's
+        recorded inputs: the physics the env does, without the task logic."""
+        if self._fuse_draw_check:
+            return self._physics_with_draws(data, ctrl, self._unforwarded(draws, data))
+        return self.physics.step(data, ctrl, self.config.substeps), jax.vmap(self._forward)(draws)
 
     # --- reward ----------------------------------------------------------------------------
 
