@@ -220,7 +220,9 @@ def run_label(summary: dict) -> str:
 def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98) -> Path:
     """Several runs' curricula side by side (``<dir>/<mode>.csv`` and ``.json`` of each): the
     stage's success window (`CurriculumHook`, the advancement window) and the stage, both
-    against env steps, with the final-stage target dashed. Writes ``<out>/task1_compare.png``."""
+    against env steps, with the final-stage target dashed. Writes ``<out>/<task>_compare.png``
+    (the runs' task, from their JSON; ``task1`` without one); runs of different tasks are an
+    error."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -228,13 +230,16 @@ def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98
 
     from mjxassembly import report
 
-    runs = []
+    runs, tasks = [], set()
     for d in map(Path, dirs):
         csv_path, json_path = d / f"{mode}.csv", d / f"{mode}.json"
         if not csv_path.exists():
             raise FileNotFoundError(f"--compare: {csv_path} does not exist (a {mode} run's --out dir?)")
         summary = json.loads(json_path.read_text()) if json_path.exists() else {}
+        tasks.add(summary.get("task", "task1"))
         runs.append((run_label(summary) if summary else d.name, report.read_csv(csv_path)))
+    if len(tasks) > 1:
+        raise ValueError(f"--compare: the runs trained different tasks ({', '.join(sorted(tasks))})")
     fig, (ax, ax_stage) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [3, 2]})
     for label, d in runs:
         steps = [s / 1e3 for s in d["step"]]
@@ -252,7 +257,7 @@ def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98
     ax_stage.grid(alpha=0.3)
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "task1_compare.png"
+    path = out / f"{tasks.pop() if tasks else 'task1'}_compare.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -281,7 +286,7 @@ def main(argv=None) -> int:
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
     p.add_argument("--compare", nargs="+", metavar="DIR",
                    help="only draw these runs' curricula side by side (their --out dirs) into "
-                        "<out>/task1_compare.png")
+                        "<out>/<task>_compare.png")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 400 steps, 4 envs, c engine, 2 gradient steps, 4k buffer")
     args = p.parse_args(argv)

@@ -173,6 +173,14 @@ def test_compare_plot_labels_runs_by_station_and_names_a_missing_dir(tmp_path):
     assert path.name == "task1_compare.png" and path.stat().st_size > 0
     with pytest.raises(FileNotFoundError, match="nowhere/curriculum.csv"):
         curriculum_task1.plot_compare([tmp_path / "nowhere"], tmp_path / "cmp")
+    # named by the runs' task; two tasks in one figure are refused
+    task2 = tmp_path / "b"
+    task2.mkdir()
+    (task2 / "curriculum.csv").write_text((run / "curriculum.csv").read_text())
+    (task2 / "curriculum.json").write_text('{"task": "task2", "seed": 0}')
+    assert curriculum_task1.plot_compare([task2], tmp_path / "cmp").name == "task2_compare.png"
+    with pytest.raises(ValueError, match="different tasks"):
+        curriculum_task1.plot_compare([run, task2], tmp_path / "cmp")
 
 
 def test_scripted_success_table_and_its_argument_errors(capsys):
