@@ -19,7 +19,7 @@ Task 1's final stage from the start (thesis Fig. 29: about 0 % after 80,000 epis
     python benchmarks/curriculum_task1.py --task task2 --steps 4000000 --time-budget 420 \
         --final-eval 256 --out runs/task2   # GPU: Task 2 in one sitting, then 256 episodes each
 
-A curriculum run also writes its final actor to ``<out>/curriculum_policy/`` (about 1 MB,
+Each run also writes its final actor to ``<out>/<mode>_policy/`` (about 1 MB,
 `mjxassembly.runs.save_policy`): ``python evaluate.py <out>/curriculum_policy`` evaluates it
 later, e.g. on a CPU after a GPU run (``--still-baseline``, ``--stochastic``, another stage).
 
@@ -133,14 +133,15 @@ def run(mode: str, args, t_script: float) -> dict:
                                   "window": hook.config.window,
                                   "stall_episodes": hook.config.stall_episodes},
         })
-    if mode == "curriculum":
-        # the actor alone (about 1 MB): `python evaluate.py <out>/curriculum_policy` later, on
-        # any machine, since this script keeps no checkpoint
-        result["policy_dir"] = str(runs.save_policy(
-            out / f"{mode}_policy", sac=config, args=vars(args), task=args.task,
-            step=int(last.get("step", 0)), stage=int(last.get("curriculum/stage", 0)),
-            insertions=[e["stage"] for e in hook.history if e["event"] == "insert"],
-            actor_params=actor_params))
+    # the actor alone (about 1 MB): `python evaluate.py <out>/<mode>_policy` later, on any
+    # machine, since this script keeps no checkpoint (no curriculum: the final stage throughout)
+    curriculum_run = mode == "curriculum"
+    result["policy_dir"] = str(runs.save_policy(
+        out / f"{mode}_policy", sac=config, args=vars(args), task=args.task,
+        step=int(last.get("step", 0)),
+        stage=int(last.get("curriculum/stage", 0)) if curriculum_run else len(task.stages) - 1,
+        insertions=[e["stage"] for e in hook.history if e["event"] == "insert"] if curriculum_run else [],
+        actor_params=actor_params))
     if args.final_eval:
         result["final_eval"] = final_evaluation(
             env, config, actor_params, hook.curriculum if mode == "curriculum" else task,
