@@ -90,10 +90,9 @@ def lower_row(env, batch: int, steps: int, substeps: int, replay: bool = False) 
         def record_run(state, key):
             # env_run's actions (same keys), and what each step handed its physics
             def body(s, k):
-                a = jax.random.uniform(k, (batch, 6), minval=-1.0, maxval=1.0)
-                q_cmd, *_, draws, _, _ = jax.vmap(env._controls)(
-                    s, jnp.clip(a, -1.0, 1.0))
-                inputs = (s.data, jax.vmap(env._ctrl)(q_cmd), draws)
+                a = jax.random.uniform(k, (batch, 6), minval=-1.0, maxval=1.0)  # in range: no clip
+                ctl = jax.vmap(env._controls)(s, a)
+                inputs = (s.data, jax.vmap(env._ctrl)(ctl.q_cmd), ctl.draws)
                 return jax.vmap(env.step)(s, a), inputs
             return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
 

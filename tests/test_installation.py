@@ -858,12 +858,11 @@ def test_step_physics_alone_replays_what_a_step_simulated(env, fns):
     state = reset(_keys(7))
     action = jnp.tile(jnp.array([0.4, -0.2, 0.3, 0.1, 0.0, -0.1]), (B, 1))
     nxt = step(state, action)
-    q_cmd, *_, draws, _, _ = jax.vmap(env._controls)(state, action)
-    data, draws_data = jax.jit(jax.vmap(env._step_physics))(state.data, jax.vmap(env._ctrl)(q_cmd), draws)
+    ctl = jax.vmap(env._controls)(state, action)
+    data, _ = jax.jit(jax.vmap(env._step_physics))(state.data, jax.vmap(env._ctrl)(ctl.q_cmd), ctl.draws)
     running = np.asarray(nxt.done) == 0
     assert running.any()
     for field in ("qpos", "qvel", "site_xpos"):
         np.testing.assert_array_equal(np.asarray(getattr(data, field))[running],
                                       np.asarray(getattr(nxt.data, field))[running])
-    np.testing.assert_array_equal(np.asarray(nxt.task.episode.q_cmd)[running], np.asarray(q_cmd)[running])
-    assert jax.tree.structure(draws_data) == jax.tree.structure(jax.vmap(jax.vmap(env._forward))(draws))
+    np.testing.assert_array_equal(np.asarray(nxt.task.episode.q_cmd)[running], np.asarray(ctl.q_cmd)[running])

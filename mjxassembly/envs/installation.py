@@ -458,6 +458,19 @@ class TaskState:
 
 
 @struct.dataclass
+class Controls:
+    """What one `InstallationEnv.step` commands before its physics (`InstallationEnv._controls`)."""
+
+    q_cmd: jax.Array  # [12] joint targets of UR5e-1 then UR5e-2 after this step's velocity IK
+    ok1: jax.Array  # [] UR5e-1's velocity IK succeeded
+    ok2: jax.Array  # [] UR5e-2's (its scripted LIN) did
+    ik_code: jax.Array  # [2] int32 `kinematics.IKFailure` codes of the two arms
+    draws: Draw  # [n] the next episode's draws after this step's IK iterations
+    decided: jax.Array  # [n] draws whose IK converged or ran out of iterations
+    draw_ok: jax.Array  # [n] draws whose IK converged
+
+
+@struct.dataclass
 class State:
     """Environment state (MuJoCo Playground layout plus the typed task state).
 
@@ -1325,7 +1338,8 @@ class InstallationEnv(Env):
 
         step_n = ep.step + 1
         q1 = ep.q_cmd[:6]
-        q_cmd, ok1, ok2, ik_code, draws, decided, draw_ok = self._controls(state, action)
+        ctl = self._controls(state, action)
+        q_cmd, ok1, ok2, ik_code, draws = ctl.q_cmd, ctl.ok1, ctl.ok2, ctl.ik_code, ctl.draws
         q1_new = q_cmd[:6]
         ts = state.task
         with jax.named_scope("physics"):
@@ -1360,7 +1374,7 @@ class InstallationEnv(Env):
         # Auto-reset: the next episode's start (drawn ahead, see the module docstring).
         with jax.named_scope("settle_draws"):
             cand, cand_rejections, cand_valid, draws = self._settle_draws(
-                draws, decided, draw_ok, draws_data, key_cand, state.info["curriculum"])
+                draws, ctl.decided, ctl.draw_ok, draws_data, key_cand, state.info["curriculum"])
         with jax.named_scope("auto_reset"):
             fresh, acc = ts.pending_fresh, ts.pending_rejections
             with_rejections = lambda start, n: start.replace(  # noqa: E731
@@ -1425,11 +1439,8 @@ class InstallationEnv(Env):
                            pending_rejections=acc_next, draws=draws),
         )
 
-    def _controls(self, state: State, action: jax.Array):
-        """What a `step` commands before its physics, from the clipped ``action``: ``(q_cmd
-        [12] the joint targets of both arms, ok1, ok2 (each arm's velocity IK succeeded),
-        ik_code [2] their IK failure codes, the draws after this step's IK iterations, decided,
-        draw_ok)``."""
+    def _controls(self, state: State, action: jax.Array) -> Controls:
+        """What a `step` commands before its physics, from the clipped ``action``."""
         cfg, geo, ep = self.config, self._geo, state.task.episode
         with jax.named_scope("arm_ik"):
             # UR5e-1: velocity control (Eq. 3-8) through damped least squares.
@@ -1452,7 +1463,8 @@ class InstallationEnv(Env):
             # The draws in progress get their IK iterations, then their check rides along in the
             # physics loop (the next episode's start, see the module docstring).
             draws, decided, draw_ok = jax.vmap(self._advance)(state.task.draws)
-        return q_cmd, ok[0], ok[1], ik_info.code.astype(jnp.int32), draws, decided, draw_ok
+        return Controls(q_cmd=q_cmd, ok1=ok[0], ok2=ok[1], ik_code=ik_info.code.astype(jnp.int32),
+                        draws=draws, decided=decided, draw_ok=draw_ok)
 
     def _step_physics(self, data: physics.PhysicsState, ctrl: jax.Array, draws):
         """All the physics of one `step`: ``substeps`` substeps of the running env holding
