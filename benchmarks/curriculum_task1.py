@@ -135,17 +135,18 @@ def run(mode: str, args, t_script: float) -> dict:
         })
     # the actor alone (about 1 MB): `python evaluate.py <out>/<mode>_policy` later, on any
     # machine, since this script keeps no checkpoint (no curriculum: the final stage throughout)
-    curriculum_run = mode == "curriculum"
+    if mode == "curriculum":
+        curriculum, stage = hook.curriculum, int(last.get("curriculum/stage", 0))
+        insertions = [e["stage"] for e in hook.history if e["event"] == "insert"]
+    else:
+        curriculum, stage, insertions = task, len(task.stages) - 1, []
+    env_steps = int(last.get("step", 0))
     result["policy_dir"] = str(runs.save_policy(
-        out / f"{mode}_policy", sac=config, args=vars(args), task=args.task,
-        step=int(last.get("step", 0)),
-        stage=int(last.get("curriculum/stage", 0)) if curriculum_run else len(task.stages) - 1,
-        insertions=[e["stage"] for e in hook.history if e["event"] == "insert"] if curriculum_run else [],
-        actor_params=actor_params))
+        out / f"{mode}_policy", sac=config, args=vars(args), task=args.task, step=env_steps,
+        stage=stage, insertions=insertions, actor_params=actor_params))
     if args.final_eval:
-        result["final_eval"] = final_evaluation(
-            env, config, actor_params, hook.curriculum if mode == "curriculum" else task,
-            int(last.get("step", 0)), out, args.final_eval)
+        result["final_eval"] = final_evaluation(env, config, actor_params, curriculum, env_steps,
+                                                out, args.final_eval)
     (out / f"{mode}.json").write_text(json.dumps(result, indent=2, default=float))
     return result
 
@@ -196,11 +197,7 @@ def plot(out: Path, task: str = "task1") -> Path:
         ax_stage.grid(alpha=0.3)
     else:
         ax_stage.set_axis_off()
-    ax.set_xlabel("episodes")
-    ax.set_ylabel("success rate (last 100 episodes)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(TITLES[task])
-    ax.grid(alpha=0.3)
+    report.success_axis(ax, "episodes", "success rate (last 100 episodes)", TITLES[task])
     if data:
         ax.legend(loc="lower right")
     fig.tight_layout()
@@ -247,11 +244,8 @@ def plot_compare(dirs, out: Path, mode: str = "curriculum", target: float = 0.98
         ax.plot(steps, d["curriculum/success_rate"], label=label)
         ax_stage.step(steps, d["curriculum/stage_number"], where="post", label=label)
     ax.axhline(target, color="grey", ls="--", lw=0.8)
-    ax.set_xlabel("env steps (thousands)")
-    ax.set_ylabel("success over the stage window")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title("the curriculum's success window (1,000 episodes, restarted at each stage)")
-    ax.grid(alpha=0.3)
+    report.success_axis(ax, "env steps (thousands)", "success over the stage window",
+                        "the curriculum's success window (1,000 episodes, restarted at each stage)")
     ax.legend(loc="lower right")
     ax_stage.set_xlabel("env steps (thousands)")
     ax_stage.set_ylabel("curriculum stage")

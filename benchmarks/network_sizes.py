@@ -154,11 +154,8 @@ def plot(out: Path, table: dict) -> Path:
             ax.plot(d["training/episodes"], d["training/success_rate"], color=f"C{i}", alpha=0.8,
                     label=size if j == 0 else None)
     ax.axhline(THRESHOLD, color="0.5", linestyle="--", linewidth=0.8)
-    ax.set_xlabel("episodes")
-    ax.set_ylabel("success rate (last 100 episodes)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title("Fixed setting of Sec. 4.1, one line per seed")
-    ax.grid(alpha=0.3)
+    report.success_axis(ax, "episodes", "success rate (last 100 episodes)",
+                        "Fixed setting of Sec. 4.1, one line per seed")
     ax.legend(fontsize="small")
     x = range(len(sizes))
     thesis = [THESIS_TABLE_4_1.get(s, (math.nan, 0.0)) for s in sizes]

@@ -71,12 +71,9 @@ def plot(out: Path, fractions, seeds) -> Path:
                 cols = report.read_csv(path)
                 ax.plot(cols["step"], cols["training/success_rate"], color=f"C{seed % 10}",
                         label=f"seed {seed}")
-        ax.set_title("uniform random phase (thesis)" if fraction == 0 else
-                     f"scripted exploration, {fraction:g} of the envs")
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("success (last 100 episodes)")
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
+        report.success_axis(ax, "env steps", "success (last 100 episodes)",
+                            "uniform random phase (thesis)" if fraction == 0 else
+                            f"scripted exploration, {fraction:g} of the envs")
         ax.legend(loc="upper left")
     fig.suptitle("Task 1, CGRLS stage 1")
     fig.tight_layout()

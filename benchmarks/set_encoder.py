@@ -80,10 +80,8 @@ def plot(out: Path, results: list[dict]) -> Path:
         label = {"mlp": "plain MLP", "set": "set encoder"}[network]
         ax.plot(steps, np.nanmean(ys, axis=0), label=f"{label} ({len(curves)} seeds)")
         ax.fill_between(steps, np.nanmin(ys, axis=0), np.nanmax(ys, axis=0), alpha=0.2)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("success (last 20 episodes)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"reach, {results[0]['goals']} goals, rows shuffled every step")
+    report.success_axis(ax, "env steps", "success (last 20 episodes)",
+                        f"reach, {results[0]['goals']} goals, rows shuffled every step", grid=False)
     ax.legend(loc="lower right")
     fig.tight_layout()
     path = out / "set_encoder.png"

@@ -68,6 +68,8 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from mjxassembly import report
+
     fig, (ax, ax_stage) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
                                        gridspec_kw={"height_ratios": [3, 1]})
     colours = {"hinge_track": "tab:blue", "operator": "tab:green", "ramp": "tab:red"}
@@ -90,11 +92,9 @@ def main(argv=None) -> int:
             for r, x0 in zip(rows, [0.0] + x[:-1]):
                 if float(r["curriculum/exploring"] or 0) > 0:
                     ax.axvspan(x0, float(r["step"]), color="tab:red", alpha=0.08, lw=0)
-    ax.set_ylabel("success of the chunk's episodes")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
+    report.success_axis(ax, None, "success of the chunk's episodes",
+                        "Task 2 per hardware (shaded: the new task explores at random)")
     ax.legend(fontsize=8, ncol=2)
-    ax.set_title("Task 2 per hardware (shaded: the new task explores at random)")
     ax_stage.set_ylabel("stage")
     ax_stage.set_xlabel("env steps")
     ax_stage.grid(alpha=0.3)

@@ -83,11 +83,17 @@ def _op_events(trace_events):
     """The executed HLO ops of a Chrome/Perfetto trace: the device's events where the trace has
     device processes (``/device:GPU``), else the host's (XLA:CPU runs ops on host threads),
     an enclosing event counted once through the ones it spans (`_leaves`)."""
+    ops = [e for e in trace_events if e.get("ph") == "X" and "hlo_op" in e.get("args", {})]
+    device = [e for e in _device_events(trace_events) if "hlo_op" in e.get("args", {})]
+    return _leaves(device or ops)
+
+
+def _device_events(trace_events):
+    """The complete (``"X"``) events of the trace's device processes (``/device:``)."""
     names = {e["pid"]: e["args"].get("name", "") for e in trace_events
              if e.get("ph") == "M" and e.get("name") == "process_name"}
-    ops = [e for e in trace_events if e.get("ph") == "X" and "hlo_op" in e.get("args", {})]
-    device = [e for e in ops if "/device:" in names.get(e["pid"], "")]
-    return _leaves(device or ops)
+    return [e for e in trace_events
+            if e.get("ph") == "X" and "/device:" in names.get(e.get("pid"), "")]
 
 
 def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | None:
@@ -98,10 +104,7 @@ def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | 
     ``unattributed`` (events without ``hlo_op``, e.g. library kernels or copies the split by
     scope cannot place) and ``memcpy`` (copies, e.g. a ``while`` predicate to the host), each
     ``{"events", "ms"}``. ``None`` when the trace has no device process (XLA:CPU)."""
-    names = {e["pid"]: e["args"].get("name", "") for e in trace_events
-             if e.get("ph") == "M" and e.get("name") == "process_name"}
-    evs = [e for e in trace_events
-           if e.get("ph") == "X" and "/device:" in names.get(e.get("pid"), "")]
+    evs = _device_events(trace_events)
     if not evs:
         return None
     spans = sorted((float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0.0))) for e in evs)

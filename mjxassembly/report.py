@@ -136,6 +136,20 @@ def read_csv(path: str | Path) -> dict[str, list[float]]:
     return {c: [cell(r, c) for r in rows] for c in columns}
 
 
+def success_axis(ax, xlabel: str | None, ylabel: str, title: str | None = None,
+                 grid: bool = True) -> None:
+    """Dress a matplotlib axis of success rates: the labels (``xlabel`` None: left to a shared
+    axis), y from just below 0 to just above 1, the title if any and a light grid."""
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-0.02, 1.02)
+    if title is not None:
+        ax.set_title(title)
+    if grid:
+        ax.grid(alpha=0.3)
+
+
 def _plot(ax, series: Iterable["Series"], xlabel: str, ylabel: str):
     for ser in series:
         points = [(a, b) for a, b in zip(ser.x, ser.y) if math.isfinite(a) and math.isfinite(b)]
