@@ -28,6 +28,12 @@ episodes per hardware (`mjxassembly.runs.evaluate`, as ``evaluate.py`` does for 
 deterministic, Wilson 95 % interval, end causes), since this script keeps no checkpoint; the
 time budget does not include it (about one compile of the episode program plus the rollouts).
 
+``--keep-best`` also keeps the actor of the chunk that scored best on the training episodes
+(`mjxassembly.sac.BestPolicy`: at the final stage, the lowest of the per-hardware success
+windows), writes it to ``<out>/<mode>_best_policy/`` and, with ``--final-eval``, evaluates it on
+the same fresh starts as the final actor. Task 2's stage-11 windows trade the hardware against
+each other by 0.05-0.10, so the last actor may be caught in one hardware's dip.
+
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
 cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint
 (it is sized for one GPU call). A run longer than one sitting goes through ``train.py``, which
@@ -65,6 +71,35 @@ def final_stage_vector(curriculum):
     return tables.vectors[len(curriculum.stages) - 1, 0]
 
 
+def final_stage_score(hook):
+    """`mjxassembly.sac.BestPolicy` score of a curriculum run's chunk: the lowest of the
+    per-hardware success windows (``curriculum/success_rate/<hw>``) once the run is in the last
+    stage of ``hook`` (a `CurriculumHook`; read at each chunk, so stall insertions count) and
+    the stage window holds ``hook.config.window`` episodes; None before (the kept actor is the
+    one whose worst hardware did best)."""
+    def score(m):
+        if int(m.get("curriculum/stage", -1)) != len(hook.curriculum.stages) - 1:
+            return None
+        if m.get("curriculum/window_episodes", 0.0) < hook.config.window:
+            return None
+        rates = [m.get(f"curriculum/success_rate/{hw}", float("nan")) for hw in hook.curriculum.hardware]
+        return None if any(r != r for r in rates) else min(rates)
+
+    return score
+
+
+def last_100_score(window: int = 100):
+    """`mjxassembly.sac.BestPolicy` score of a no-curriculum chunk: the success over the last
+    ``window`` training episodes once that many have ended; None before."""
+    def score(m):
+        if m.get("training/window_episodes", 0.0) < window:
+            return None
+        rate = m.get("training/success_rate", float("nan"))
+        return None if rate != rate else rate
+
+    return score
+
+
 def stage_entries(history, rows):
     """Stage entries from `CurriculumHook.history` events ("start", "advance", "insert") with
     the wall seconds of the chunk row with the same env step (``rows`` from `sac_run.Recorder`).
@@ -97,12 +132,18 @@ def run(mode: str, args, t_script: float) -> dict:
                                     set_curriculum=env.set_curriculum, causes=FAILURE_NAMES)
     else:
         hook = sac_run.fixed_hook(final_stage_vector(task))
+    best = None
+    if args.keep_best:
+        from mjxassembly.sac import BestPolicy
+
+        best = BestPolicy(
+            final_stage_score(hook) if mode == "curriculum" else last_100_score(config.success_window))
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
     out = Path(args.out)
     deadline = t_script + args.time_budget if args.time_budget else None
     rows, stopped, actor_params = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv",
-                                                         deadline)
+                                                         deadline, policy_params_fn=best)
     last = rows[-1] if rows else {}
     result = {
         "mode": mode, "task": args.task, **sac_run.run_summary(rows, stopped, env, config, compile_s),
@@ -147,6 +188,17 @@ def run(mode: str, args, t_script: float) -> dict:
     if args.final_eval:
         result["final_eval"] = final_evaluation(env, config, actor_params, curriculum, env_steps,
                                                 out, args.final_eval)
+    if best is not None:
+        result["best_policy"] = {"step": best.step, "score": None if best.step is None else best.value}
+        if best.params is not None:
+            what = "its worst hardware's stage window" if mode == "curriculum" else "its last-100 success"
+            print(f"best chunk: env step {best.step}, score {best.value:.3f} ({what})")
+            result["best_policy"]["policy_dir"] = str(runs.save_policy(
+                out / f"{mode}_best_policy", sac=config, args=vars(args), task=args.task,
+                step=best.step, stage=stage, insertions=insertions, actor_params=best.params))
+            if args.final_eval:  # the same fresh starts as the final actor's: a paired comparison
+                result["best_policy"]["final_eval"] = final_evaluation(
+                    env, config, best.params, curriculum, best.step, out, args.final_eval)
     (out / f"{mode}.json").write_text(json.dumps(result, indent=2, default=float))
     return result
 
@@ -268,6 +320,10 @@ def main(argv=None) -> int:
     p.add_argument("--final-eval", type=int, default=0, metavar="N",
                    help="after training, evaluate the policy on N fresh final-stage episodes per "
                         "hardware (deterministic; outside the time budget); 0: none")
+    p.add_argument("--keep-best", action="store_true",
+                   help="also keep the actor of the chunk whose worst per-hardware success window "
+                        "at the final stage was best (no curriculum: the best last-100 window), "
+                        "as <out>/<mode>_best_policy/, and evaluate it too with --final-eval")
     p.add_argument("--steps", type=int, default=3_000_000, help="env steps (rounded up to whole chunks)")
     p.add_argument("--time-budget", type=float,
                    help="wall seconds from the script's start (compile included) after which the "

@@ -134,11 +134,12 @@ class Recorder:
 
 
 def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float | None = None,
-                   stop=None):
+                   stop=None, policy_params_fn=None):
     """``sac.train(env, config, key=key, hook=hook)`` logged by a :class:`Recorder` to a fresh
     ``csv_path`` (an old file is removed), wall seconds counted from this call. ``stop``:
     ``stop(rows) -> bool`` asked after every chunk; True ends the run there (e.g. once what
-    is measured has been reached); the wall budget ends it the same way. Returns ``(rows,
+    is measured has been reached); the wall budget ends it the same way. ``policy_params_fn``
+    goes to ``sac.train`` (e.g. a `mjxassembly.sac.BestPolicy`). Returns ``(rows,
     stopped, actor_params)``: the recorder's rows, whether the wall budget ended the run, and
     the actor's parameters at its end (for an evaluation after the run)."""
     from mjxassembly.sac import train
@@ -148,7 +149,8 @@ def train_recorded(env, config, hook, key, csv_path: str | Path, deadline: float
         csv.unlink()
     rec = Recorder(csv, time.perf_counter(), deadline)
     params, _ = train(env, config, progress_fn=rec, key=key, hook=hook,
-                      stop=lambda: rec.budget_reached or (stop is not None and bool(stop(rec.rows))))
+                      stop=lambda: rec.budget_reached or (stop is not None and bool(stop(rec.rows))),
+                      policy_params_fn=policy_params_fn)
     return rec.rows, rec.budget_reached, params
 
 

@@ -97,6 +97,71 @@ def test_train_recorded_ends_where_stop_says(tmp_path):
     assert stopped and [r["step"] for r in rows] == [40]
 
 
+def test_best_policy_keeps_a_copy_of_the_best_chunks_actor(tmp_path):
+    # --keep-best: sac.train hands every chunk's live actor to BestPolicy, which copies the
+    # one of the best score; the score here is scripted per chunk (the 2nd is best, the 4th
+    # ties it and must not replace it, NaN and None never qualify)
+    import jax
+    from sac_fixtures import ScriptedEnv
+
+    from mjxassembly.sac import BestPolicy, SACConfig
+
+    config = SACConfig(num_envs=2, num_timesteps=200, batch_size=4, hidden_sizes=(4,),
+                       buffer_size=200, learning_starts=20, epochs_per_chunk=20, num_eval_envs=2,
+                       episode_length=1)
+    scores = iter([0.2, 0.7, None, 0.7, math.nan])
+    seen = []
+
+    def score(m):
+        seen.append(m["env_steps"])
+        return next(scores)
+
+    best = BestPolicy(score)
+    copies = {}
+
+    def both(step, metrics, params):  # what the live params were at each chunk, as a copy
+        copies[step] = jax.tree.map(np.array, params)
+        best(step, metrics, params)
+
+    rows, _, final = sac_run.train_recorded(ScriptedEnv(), config, None, jax.random.PRNGKey(0),
+                                            tmp_path / "r.csv", policy_params_fn=both)
+    assert seen == [40.0, 80.0, 120.0, 160.0, 200.0] == [r["step"] for r in rows]
+    assert (best.step, best.value) == (80, 0.7)
+    kept, at80, last = (jax.tree_util.tree_leaves(t) for t in (best.params, copies[80], final))
+    assert all(isinstance(k, np.ndarray) for k in kept)
+    assert all(np.array_equal(k, a) for k, a in zip(kept, at80))
+    # training went on after the copy: the final actor differs (the copy was not a view)
+    assert not all(np.array_equal(k, x) for k, x in zip(kept, last))
+    empty = BestPolicy(lambda m: None)
+    empty(40, {}, final)
+    assert (empty.step, empty.params, empty.value) == (None, None, -math.inf)
+
+
+def test_keep_best_scores():
+    # curriculum: the worst hardware's window, only at the final stage with a full window
+    class Hook:
+        class curriculum:
+            stages = range(11)
+            hardware = ("hinge_track", "operator", "ramp")
+
+        class config:
+            window = 1000
+
+    score = curriculum_task1.final_stage_score(Hook)
+    at_final = {"curriculum/stage": 10.0, "curriculum/window_episodes": 1000.0,
+                "curriculum/success_rate/hinge_track": 0.957,
+                "curriculum/success_rate/operator": 0.992, "curriculum/success_rate/ramp": 0.991}
+    assert score(at_final) == 0.957
+    assert score({**at_final, "curriculum/stage": 9.0}) is None
+    assert score({**at_final, "curriculum/window_episodes": 999.0}) is None
+    assert score({**at_final, "curriculum/success_rate/ramp": math.nan}) is None
+    Hook.curriculum.stages = range(12)  # a stall insertion added a stage: 10 is no longer last
+    assert score(at_final) is None
+    last_100 = curriculum_task1.last_100_score()
+    assert last_100({"training/window_episodes": 100.0, "training/success_rate": 0.9}) == 0.9
+    assert last_100({"training/window_episodes": 99.0, "training/success_rate": 0.9}) is None
+
+
 def test_network_size_parsing_reach_and_seed_statistics():
     assert network_sizes.parse_size("256x256x256") == (256, 256, 256)
     for bad in ("400-300", "0x64", ""):

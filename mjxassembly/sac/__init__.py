@@ -7,6 +7,7 @@ parameters into a policy.
 
 from mjxassembly.sac.networks import SACNetworks, make_networks
 from mjxassembly.sac.train import (
+    BestPolicy,
     EpisodeHook,
     EpisodeWindow,
     NonFiniteError,
@@ -28,6 +29,7 @@ def make_inference_fn(config: SACConfig, observation_size: int, action_size: int
 
 
 __all__ = [
+    "BestPolicy",
     "EpisodeHook",
     "EpisodeWindow",
     "NonFiniteError",

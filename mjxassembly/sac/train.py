@@ -69,6 +69,7 @@ from mjxassembly.sac.networks import (
 _log = logging.getLogger(__name__)
 
 ProgressFn = Callable[[int, Mapping[str, float]], None]
+PolicyParamsFn = Callable[[int, Mapping[str, float], Any], None]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -420,6 +421,41 @@ class TrainingState:
     episodes: jax.Array
     nonfinite: jax.Array
     extra: Any
+
+
+@dataclasses.dataclass
+class BestPolicy:
+    """A `train` ``policy_params_fn`` that keeps a host copy of the actor of the chunk that
+    scored best so far, e.g. by its success windows, for runs whose success keeps moving after
+    it has levelled off (Task 2's final stage trades the hardware against each other).
+
+    ``score(metrics)`` rates a chunk from its host metrics (those ``progress_fn`` gets), or
+    returns None where the chunk does not qualify (not yet at the final stage, a window not
+    yet full). A later chunk replaces the kept actor only with a strictly higher score. The
+    score is measured on the training episodes, so the kept actor's success must be measured
+    again on fresh episodes (``mjxassembly.runs.evaluate``): the best of many noisy windows
+    is biased upwards.
+
+    Attributes:
+        score: ``metrics -> float | None``.
+        value: the best score so far (-inf before any chunk qualified).
+        step: env step of the kept actor (None before).
+        params: the kept actor parameters (numpy), or None.
+    """
+
+    score: Callable[[Mapping[str, float]], float | None]
+    value: float = -math.inf
+    step: int | None = None
+    params: Any = None
+
+    def __call__(self, env_steps: int, metrics: Mapping[str, float], actor_params: Params) -> None:
+        value = self.score(metrics)
+        if value is None or not value > self.value:  # NaN never qualifies
+            return
+        self.value, self.step = float(value), int(env_steps)
+        # a copy, not a view: on the CPU backend np.asarray may alias the buffer the next chunk
+        # donates
+        self.params = jax.tree.map(lambda a: np.array(a, copy=True), actor_params)
 
 
 class NonFiniteError(FloatingPointError):
@@ -934,6 +970,7 @@ def train(
     run_info: Mapping[str, Any] | None = None,
     devices: int | None = None,
     stop: Callable[[], bool] | None = None,
+    policy_params_fn: PolicyParamsFn | None = None,
 ) -> tuple[Params, dict[str, float]]:
     """Train SAC on ``env`` for ``config.num_timesteps`` env steps (host code, not jittable).
 
@@ -954,6 +991,10 @@ def train(
             there, early, with a checkpoint (when ``checkpoint_dir`` is given) from which
             ``resume`` continues exactly as if the run had never stopped (``train.py`` sets it
             on SIGINT / SIGTERM).
+        policy_params_fn: called as ``policy_params_fn(env_steps, metrics, actor_params)``
+            after every chunk (after ``progress_fn``), as Brax's ``policy_params_fn``. The
+            parameters are the live device arrays of the training state, which the next chunk
+            donates: copy what is kept (``jax.device_get``), e.g. `BestPolicy`.
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
@@ -1065,6 +1106,8 @@ def train(
                 last_eval = env_steps
             if progress_fn is not None:
                 progress_fn(env_steps, metrics)
+            if policy_params_fn is not None:
+                policy_params_fn(env_steps, metrics, state.actor_params)
             stopping = not final and stop is not None and stop()  # sees this chunk's report
             if checkpointer is not None and (
                 final or stopping or (c.checkpoint_interval and env_steps - last_ckpt >= c.checkpoint_interval)
