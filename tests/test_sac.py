@@ -696,7 +696,7 @@ def test_fused_optimizer_runs_the_same_adam_on_a_flat_vector():
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(trained)) and metrics["env_steps"] == 1000
 
 
-def test_cond_free_updates_train_the_same_run():
+def test_cond_free_updates_take_the_same_gradient_steps():
     # learning starts inside the third of ten chunks (250 transitions, 100 per chunk): chunks
     # 1-3 run the epoch with its update cond, chunks 4-10 the second program, whose epochs
     # update unconditionally

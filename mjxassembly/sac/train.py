@@ -137,9 +137,11 @@ class SACConfig:
             buffer runs a second compiled program whose epochs take their gradient steps
             unconditionally, instead of the epoch's ``lax.cond`` on the buffer size (XLA:GPU
             copies a ``cond``'s predicate to the host and waits for it, every epoch). The same
-            arithmetic, so the same run (the earlier chunks keep the ``cond``). Costs one more
-            compile of the chunk, the env step included: worth it where the epoch is short and
-            launch-bound (Pendulum on a GPU), not where the env's compile dominates.
+            arithmetic (bit-identical states with XLA's default CPU flags; two programs compiled
+            apart may round differently under others); the earlier chunks keep the ``cond``.
+            Costs one more compile of the chunk, the env step included: worth it where the epoch
+            is short and launch-bound (Pendulum on a GPU), not where the env's compile dominates.
+            Off by default until a GPU measures a gain (benchmarks/RESULTS.md, SAC vs Brax).
     """
 
     num_envs: int = 1
@@ -810,6 +812,7 @@ class Trainer:
             s.actor_params, s.critic_params, s.target_critic_params, actor_opt, critic_opt,
             s.alpha_opt_state, s.log_alpha,
         )
+
         def updates(carry):
             # All G minibatches [G, B] in one gather (fewer, larger kernels than one per step),
             # each split over the devices along B.
