@@ -174,6 +174,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reward", choices=("r1", "r2", "r3"), default="r3",
                    help="installation reward version (Eq. 3-10, 3-12, 3-13)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots at the end")
+    p.add_argument("--keep-best", action="store_true",
+                   help="installation: also keep the final-stage actor whose worst hardware's "
+                        "success window was best so far in <run-dir>/best_policy/ (evaluate it "
+                        "with python evaluate.py <run-dir>/best_policy)")
     p.add_argument("--devices", type=int,
                    help="devices to split envs, replay buffer and minibatches over (default: "
                         "the most of those JAX sees that split --num-envs, --batch-size and "
@@ -241,6 +245,39 @@ def _build_env(args, sac: SACConfig):
         "engine": env.physics.engine,
     }
     return env, hook, desc
+
+
+def best_policy_keeper(directory: Path, hook, sac: SACConfig, args):
+    """``policy_params_fn`` for `mjxassembly.sac.train` that writes the best final-stage actor
+    so far (`mjxassembly.sac.BestPolicy` with `CurriculumHook.final_stage_score`) to
+    ``directory`` as a policy dir (`mjxassembly.runs.save_policy`, with its ``score``) each
+    time a chunk beats it. A resumed run starts from the score saved there, so the dir keeps
+    the best of the whole run. The score is the training episodes' success window: evaluate
+    the kept actor on fresh episodes (``evaluate.py``) before reporting it."""
+    import math
+
+    from mjxassembly.runs import POLICY_FILE, save_policy
+    from mjxassembly.sac import BestPolicy
+
+    best = BestPolicy(hook.final_stage_score)
+    record = directory / POLICY_FILE
+    if record.is_file():
+        saved = json.loads(record.read_text())
+        best.value, best.step = float(saved.get("score", -math.inf)), int(saved["step"])
+
+    def keep(env_steps: int, metrics, actor_params) -> None:
+        before = best.step
+        best(env_steps, metrics, actor_params)
+        if best.step == before:
+            return
+        save_policy(directory, sac=sac, args=vars(args), task=args.task, step=best.step,
+                    stage=len(hook.curriculum.stages) - 1, insertions=hook.insertions,
+                    actor_params=best.params, extra={"score": best.value})
+        logging.getLogger(__name__).info(
+            "env step %d: best final-stage actor so far (worst hardware window %.3f) -> %s",
+            best.step, best.value, directory)
+
+    return keep
 
 
 def _default_devices(sac: SACConfig) -> int:
@@ -346,6 +383,8 @@ def main(argv=None) -> int:
     if devices is None:
         devices = _default_devices(sac)
     env, hook, env_desc = _build_env(args, sac)
+    if args.keep_best and hook is None:
+        raise SystemExit("--keep-best needs the installation env (its curriculum's final stage)")
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {
         "args": vars(args),
@@ -373,11 +412,13 @@ def main(argv=None) -> int:
     tb = report.TensorBoardSink(run_dir / "tb", keep_until=keep_until)
     sinks = report.fan_out(report.CSVSink(csv_path, keep_until=keep_until), tb, bar)
     stop = StopRequest()
+    keep_best = best_policy_keeper(run_dir / "best_policy", hook, sac, args) if args.keep_best else None
     try:
         with stop.installed():
             _, metrics = train(
                 env, sac, progress_fn=sinks, checkpoint_dir=str(checkpoint_dir),
                 resume=resume, hook=hook, run_info={"run": env_desc}, devices=devices, stop=stop,
+                policy_params_fn=keep_best,
             )
     finally:
         bar.close()

@@ -29,8 +29,8 @@ deterministic, Wilson 95 % interval, end causes), since this script keeps no che
 time budget does not include it (about one compile of the episode program plus the rollouts).
 
 ``--keep-best`` also keeps the actor of the chunk that scored best on the training episodes
-(`mjxassembly.sac.BestPolicy`: at the final stage, the lowest of the per-hardware success
-windows), writes it to ``<out>/<mode>_best_policy/`` and, with ``--final-eval``, evaluates it on
+(`mjxassembly.sac.BestPolicy` with `CurriculumHook.final_stage_score`: at the final stage, the
+lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_policy/`` and, with ``--final-eval``, evaluates it on
 the same fresh starts as the final actor. Task 2's stage-11 windows trade the hardware against
 each other by 0.05-0.10, so the last actor may be caught in one hardware's dip.
 
@@ -69,23 +69,6 @@ def final_stage_vector(curriculum):
                          "the no-curriculum baseline pins one (Task 1)")
     tables = cgrls.compile_tables(curriculum, cgrls.CurriculumConfig(spare_stages=0))
     return tables.vectors[len(curriculum.stages) - 1, 0]
-
-
-def final_stage_score(hook):
-    """`mjxassembly.sac.BestPolicy` score of a curriculum run's chunk: the lowest of the
-    per-hardware success windows (``curriculum/success_rate/<hw>``) once the run is in the last
-    stage of ``hook`` (a `CurriculumHook`; read at each chunk, so stall insertions count) and
-    the stage window holds ``hook.config.window`` episodes; None before (the kept actor is the
-    one whose worst hardware did best)."""
-    def score(m):
-        if int(m.get("curriculum/stage", -1)) != len(hook.curriculum.stages) - 1:
-            return None
-        if m.get("curriculum/window_episodes", 0.0) < hook.config.window:
-            return None
-        rates = [m.get(f"curriculum/success_rate/{hw}", float("nan")) for hw in hook.curriculum.hardware]
-        return None if any(r != r for r in rates) else min(rates)
-
-    return score
 
 
 def last_100_score(window: int = 100):
@@ -137,7 +120,7 @@ def run(mode: str, args, t_script: float) -> dict:
         from mjxassembly.sac import BestPolicy
 
         best = BestPolicy(
-            final_stage_score(hook) if mode == "curriculum" else last_100_score(config.success_window))
+            hook.final_stage_score if mode == "curriculum" else last_100_score(config.success_window))
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
     out = Path(args.out)

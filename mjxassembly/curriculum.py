@@ -1396,6 +1396,9 @@ class CurriculumHook:
         self.max_stages = len(curriculum.stages) + config.spare_stages
         self.hardware = curriculum.hardware
         self.history: list[dict[str, Any]] = []
+        self.insertions: list[int] = []
+        """Stage index of each stall insertion so far, in order (:func:`with_insertions` of
+        ``original`` gives ``curriculum``), as of the last `after_chunk`, a resumed run's too."""
         self._last_stage: int | None = None
         self._unresolved: set[str] = set()
 
@@ -1483,6 +1486,7 @@ class CurriculumHook:
         done_ins = [int(i) for i in np.asarray(state.insertions) if i >= 0]
         if len(done_ins) != len(self.curriculum.stages) - len(self.original.stages):
             self.curriculum = with_insertions(self.original, done_ins)
+        self.insertions = done_ins
         stage = int(state.stage)
         episodes = int(state.episodes)
         if self._last_stage is None:
@@ -1502,12 +1506,26 @@ class CurriculumHook:
                                  name, int(state.stage_episodes))
             else:
                 self.curriculum = new
+                self.insertions = [*self.insertions, stage]
                 tables = compile_tables(new, self.config, self.max_stages)
                 state = shift_for_insertion(extra.state, stage)
                 extra = CurriculumCarry(tables, state, extra.vectors, extra.key)
                 self._event("insert", env_steps, episodes, stage)
                 _log.info("stage %s stalled: inserted stage %s", name, new.stages[stage].name)
         return extra
+
+    def final_stage_score(self, metrics: Mapping[str, float]) -> float | None:
+        """A chunk's score for keeping the best actor (`mjxassembly.sac.BestPolicy`): the
+        lowest of the per-hardware success windows (``curriculum/success_rate/<hw>`` of the
+        host ``metrics`` that ``sac.train`` reports) once the run is in the last stage (stall
+        insertions counted) and the stage window holds ``config.window`` episodes; None
+        before. The kept actor is then the one whose worst hardware did best."""
+        if int(metrics.get("curriculum/stage", -1)) != len(self.curriculum.stages) - 1:
+            return None
+        if metrics.get("curriculum/window_episodes", 0.0) < self.config.window:
+            return None
+        rates = [metrics.get(f"curriculum/success_rate/{hw}", math.nan) for hw in self.hardware]
+        return None if any(r != r for r in rates) else float(min(rates))
 
     def _event(self, kind: str, env_steps: int, episodes: int, stage: int) -> None:
         st = self.curriculum.stages[stage]

@@ -177,12 +177,14 @@ as it reads a run dir (``evaluate.py DIR`` works on either)."""
 
 
 def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: str, step: int,
-                stage: int, insertions: list[int], actor_params) -> Path:
+                stage: int, insertions: list[int], actor_params,
+                extra: Mapping[str, Any] | None = None) -> Path:
     """Write the actor of an installation run without its checkpoint: ``actor.msgpack`` (the
     parameters, `flax.serialization`) and ``policy.json`` (the flags that build the env, the
     `SACConfig`, the curriculum ``task`` with its stall ``insertions`` and the ``stage`` and
     env ``step`` it reached). About 1 MB for 400 x 300, where a checkpoint with its replay buffer
-    is gigabytes: what a GPU run brings back to be evaluated on a CPU. Returns the dir."""
+    is gigabytes: what a GPU run brings back to be evaluated on a CPU. ``extra``: more fields
+    for ``policy.json`` (e.g. the ``score`` a kept best actor had). Returns the dir."""
     from flax import serialization
 
     directory = Path(directory)
@@ -190,7 +192,7 @@ def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: st
     (directory / "actor.msgpack").write_bytes(serialization.to_bytes(jax.device_get(actor_params)))
     record = {"env": "installation", "task": task, "step": int(step), "stage": int(stage),
               "insertions": [int(i) for i in insertions], "args": dict(args),
-              "sac": dataclasses.asdict(sac)}
+              "sac": dataclasses.asdict(sac), **dict(extra or {})}
     (directory / POLICY_FILE).write_text(json.dumps(record, indent=2, default=str))
     return directory
 

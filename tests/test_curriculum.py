@@ -588,12 +588,15 @@ def test_stall_inserts_a_stage_through_the_hook(task1):
     assert hook.history[-1]["stage_name"] == "2.5" and int(extra.tables.n_stages) == 9
     s = extra.state
     assert int(s.stage) == 2 and int(s.stage_episodes) == 0 and int(s.insertions[0]) == 2
+    assert hook.insertions == [2]
     # episodes drawn from stage "3" (index 2 -> 3) and later no longer count as current
     np.testing.assert_array_equal(s.env_stage, [3, 3, 1, 4, 0])
     # a resumed run (fresh hook, original curriculum) rebuilds the inserted stage from the state
     again = C.CurriculumHook(task1, cfg, num_envs=5)
+    assert again.insertions == []
     again.after_chunk(extra, 1000)
     assert [st.name for st in again.curriculum.stages] == [st.name for st in hook.curriculum.stages]
+    assert again.insertions == [2]  # read from the state: what a saved policy records
 
 
 # ---------------------------------------------------------------------------------------------
@@ -684,6 +687,24 @@ def test_hook_resets_envs_from_their_vectors(task1):
     # the trainer resets envs that ended through hook.reset: the env state is left alone
     assert out is batch and not bool(advanced) and int(extra.state.stage_episodes) == 2
     assert {"stage", "stage_number", "success_rate", "success_rate/ramp", "stalled"} <= set(hook.metrics(extra))
+
+
+def test_final_stage_score_is_the_worst_hardware_window_at_the_last_stage(task2):
+    # the score --keep-best keeps the actor by (mjxassembly.sac.BestPolicy)
+    hook = C.CurriculumHook(task2, C.CurriculumConfig(window=1000), num_envs=4)
+    last = len(task2.stages) - 1
+    at_final = {"curriculum/stage": float(last), "curriculum/window_episodes": 1000.0,
+                "curriculum/success_rate/hinge_track": 0.957,
+                "curriculum/success_rate/operator": 0.992, "curriculum/success_rate/ramp": 0.991}
+    assert hook.final_stage_score(at_final) == pytest.approx(0.957)
+    assert hook.final_stage_score({**at_final, "curriculum/stage": last - 1.0}) is None
+    assert hook.final_stage_score({**at_final, "curriculum/window_episodes": 999.0}) is None
+    assert hook.final_stage_score({**at_final, "curriculum/success_rate/ramp": math.nan}) is None
+    # a stall insertion adds a stage: the old last one is no longer final
+    hook.curriculum = C.insert_intermediate(task2, 3)
+    assert len(hook.curriculum.stages) == last + 2
+    assert hook.final_stage_score(at_final) is None
+    assert hook.final_stage_score({**at_final, "curriculum/stage": last + 1.0}) == pytest.approx(0.957)
 
 
 def test_hook_hands_vectors_to_self_resetting_envs(task2):

@@ -137,29 +137,11 @@ def test_best_policy_keeps_a_copy_of_the_best_chunks_actor(tmp_path):
     assert (empty.step, empty.params, empty.value) == (None, None, -math.inf)
 
 
-def test_keep_best_scores():
-    # curriculum: the worst hardware's window, only at the final stage with a full window
-    class Hook:
-        class curriculum:
-            stages = range(11)
-            hardware = ("hinge_track", "operator", "ramp")
-
-        class config:
-            window = 1000
-
-    score = curriculum_task1.final_stage_score(Hook)
-    at_final = {"curriculum/stage": 10.0, "curriculum/window_episodes": 1000.0,
-                "curriculum/success_rate/hinge_track": 0.957,
-                "curriculum/success_rate/operator": 0.992, "curriculum/success_rate/ramp": 0.991}
-    assert score(at_final) == 0.957
-    assert score({**at_final, "curriculum/stage": 9.0}) is None
-    assert score({**at_final, "curriculum/window_episodes": 999.0}) is None
-    assert score({**at_final, "curriculum/success_rate/ramp": math.nan}) is None
-    Hook.curriculum.stages = range(12)  # a stall insertion added a stage: 10 is no longer last
-    assert score(at_final) is None
+def test_keep_best_score_of_a_no_curriculum_run():
     last_100 = curriculum_task1.last_100_score()
     assert last_100({"training/window_episodes": 100.0, "training/success_rate": 0.9}) == 0.9
     assert last_100({"training/window_episodes": 99.0, "training/success_rate": 0.9}) is None
+    assert last_100({"training/window_episodes": 100.0, "training/success_rate": math.nan}) is None
 
 
 def test_network_size_parsing_reach_and_seed_statistics():

@@ -163,6 +163,39 @@ def test_a_policy_dir_loads_as_its_run_did(task2_loaded, tmp_path):
         runs.load_run(d, step=600)
 
 
+def test_train_keep_best_writes_the_best_final_stage_actor(task2_loaded, tmp_path):
+    # train.py --keep-best: a policy dir rewritten only when a chunk's worst hardware window
+    # beats the kept one; a resumed run starts from the kept score
+    run = task2_loaded
+    hook = cgrls.CurriculumHook(cgrls.load("task2"), cgrls.CurriculumConfig(), num_envs=2)
+    hook.curriculum, hook.insertions = run.curriculum, [2]  # as after_chunk left them
+    args = train_script._parser().parse_args(["--task", "task2", "--engine", "c", "--keep-best"])
+    directory = tmp_path / "best_policy"
+    keep = train_script.best_policy_keeper(directory, hook, run.sac, args)
+    final = len(run.curriculum.stages) - 1
+    m = {"curriculum/stage": float(final), "curriculum/window_episodes": 1000.0,
+         "curriculum/success_rate/hinge_track": 0.95, "curriculum/success_rate/operator": 0.97,
+         "curriculum/success_rate/ramp": 0.99}
+    other = jax.tree.map(lambda a: a + 1.0, run.actor_params)
+    keep(100, {**m, "curriculum/stage": final - 1.0}, other)  # not the final stage yet
+    assert not directory.exists()
+    keep(200, m, run.actor_params)
+    keep(300, {**m, "curriculum/success_rate/ramp": 0.94}, other)  # worst 0.94 < 0.95: kept
+    record = json.loads((directory / "policy.json").read_text())
+    assert (record["step"], record["score"], record["stage"], record["insertions"]) == (200, 0.95, final, [2])
+    back = runs.load_run(directory)  # evaluate.py reads it as a policy dir
+    assert back.step == 200 and back.stage_name(back.stage) == "11"
+    for a, b in zip(jax.tree.leaves(run.actor_params), jax.tree.leaves(back.actor_params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    resumed = train_script.best_policy_keeper(directory, hook, run.sac, args)
+    resumed(400, {**m, "curriculum/success_rate/hinge_track": 0.951}, other)  # 0.95 -> 0.951 beats it
+    assert json.loads((directory / "policy.json").read_text())["step"] == 400
+    resumed(500, m, run.actor_params)  # 0.95 no longer does
+    assert json.loads((directory / "policy.json").read_text())["step"] == 400
+    with pytest.raises(SystemExit, match="--keep-best needs the installation env"):
+        train_script.main(["--env", "pendulum", "--keep-best", "--run-dir", str(tmp_path / "p")])
+
+
 @pytest.fixture(scope="module")
 def final_evaluation(task2_loaded):
     """Two episodes per hardware of the final stage (one round of two envs), with the still-arm
