@@ -133,10 +133,13 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
-        cond_free_updates: a chunk that starts with ``learning_starts`` transitions in the
+        cond_free_epochs: a chunk that starts with ``learning_starts`` transitions in the
             buffer runs a second compiled program whose epochs take their gradient steps
             unconditionally, instead of the epoch's ``lax.cond`` on the buffer size (XLA:GPU
-            copies a ``cond``'s predicate to the host and waits for it, every epoch). The same
+            copies a ``cond``'s predicate to the host and waits for it, every epoch), and, for
+            an env that does not reset itself, reset the ended envs by computing a reset for
+            every env and selecting, instead of a second ``cond`` (a reset per env and
+            epoch: cheap for Pendulum, costly for an env whose reset is heavy). The same
             arithmetic (bit-identical states with XLA's default CPU flags; two programs compiled
             apart may round differently under others); the earlier chunks keep the ``cond``.
             Costs one more compile of the chunk, the env step included: worth it where the epoch
@@ -175,7 +178,7 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
-    cond_free_updates: bool = False
+    cond_free_epochs: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -185,7 +188,7 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        for name in ("fused_optimizer", "cond_free_updates"):
+        for name in ("fused_optimizer", "cond_free_epochs"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 fail(f"{name} must be a bool, got {getattr(self, name)!r}")
         for name in (
@@ -699,11 +702,17 @@ class Trainer:
 
     # ----- one epoch -------------------------------------------------------------------------
 
-    def _reset_where(self, env_state: State, mask: jax.Array, key: jax.Array, extra: Any) -> State:
+    def _reset_where(self, env_state: State, mask: jax.Array, key: jax.Array, extra: Any,
+                     branch: bool = True) -> State:
+        """``env_state`` with the ``mask`` envs reset by the hook; ``branch``: only when some
+        env is masked (a ``lax.cond``), else computed for every epoch and selected (no host
+        round trip on a GPU; the same states)."""
         def reset(_):
             fresh = self.hook.reset(self.env, extra, jax.random.split(key, mask.shape[0]))
             return _select(mask, fresh, env_state)
 
+        if not branch:
+            return reset(None)
         return jax.lax.cond(jnp.any(mask), reset, lambda _: env_state, None)
 
     def _epoch(self, s: TrainingState, _, always_update: bool = False) -> tuple[TrainingState, dict]:
@@ -792,7 +801,7 @@ class Trainer:
         # those itself, and the epoch holds no second copy of its reset program: for the MJX
         # installation env a 20k-line graph, a large share of the epoch's compile time).
         if not self.self_resetting:
-            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra)
+            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra, branch=not always_update)
         elif "valid" not in nxt.info:
             broken = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
             env_state = self._reset_where(nxt, broken, key_reset, extra)
@@ -889,11 +898,11 @@ class Trainer:
 
     def always_updates(self, state: TrainingState) -> bool:
         """Whether a chunk from ``state`` may run the program without the update ``cond``:
-        ``SACConfig.cond_free_updates`` and ``learning_starts`` transitions already in (the
+        ``SACConfig.cond_free_epochs`` and ``learning_starts`` transitions already in (the
         buffer never shrinks, so every epoch of the chunk would update). Reads the buffer size
         back to the host, only with the setting on."""
         c = self.config
-        return bool(c.cond_free_updates) and int(state.buffer.size) >= max(c.learning_starts, 1)
+        return bool(c.cond_free_epochs) and int(state.buffer.size) >= max(c.learning_starts, 1)
 
     def compile_chunk(self, state: TrainingState, n: int, always_update: bool = False):
         """Ahead-of-time compiled chunk of ``n`` epochs for states shaped like ``state``;
@@ -954,7 +963,7 @@ class Trainer:
 
 _STATE_FIELDS_FREE = frozenset(
     {"num_timesteps", "eval_interval", "num_eval_envs", "checkpoint_interval", "max_checkpoints",
-     "epochs_per_chunk", "cond_free_updates"}
+     "epochs_per_chunk", "cond_free_epochs"}
 )
 """Config fields that may differ between a checkpointed run and its resumption."""
 
