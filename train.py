@@ -52,8 +52,9 @@ def _given_flags(argv) -> set[str]:
 def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> int:
     """Make ``run_dir`` a copy of the run in ``source`` at its checkpoint ``step`` (None: the
     newest), with the `FORK_FLAGS` in ``overrides`` changed; ``train.py --resume run_dir``
-    then continues from there. Copies the checkpoint, ``metrics.csv`` and the curriculum
-    events (the resume drops their rows after ``step``) and writes ``config.json`` with
+    then continues from there. Copies the checkpoint, ``metrics.csv``, the TensorBoard logs and
+    the curriculum events (the resume drops or hides what came after ``step``; a kept
+    ``best_policy/`` is not copied: it may be from after ``step``) and writes ``config.json`` with
     ``"forked_from"``. Returns the step. Raises SystemExit with the reason on a bad request."""
     import shutil
 
@@ -88,6 +89,8 @@ def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> 
     for name in ("metrics.csv", "curriculum_events.json"):
         if (source / name).is_file():
             shutil.copy2(source / name, run_dir / name)
+    if (source / "tb").is_dir():  # the resume's purge step hides the events after `step`
+        shutil.copytree(source / "tb", run_dir / "tb")
     record = dict(saved)
     record["args"] = {**saved["args"], **overrides}
     record["forked_from"] = {"run_dir": str(source), "env_steps": step, "changed": overrides,

@@ -194,6 +194,10 @@ def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
     record = json.loads((new / "config.json").read_text())
     assert record["forked_from"] == {"run_dir": str(src), "env_steps": 200, "changed": {}}
     assert report.read_csv(new / "metrics.csv")["step"] == report.read_csv(src / "metrics.csv")["step"]
+    # the source's TensorBoard events came along (the resume's purge hides those after 200),
+    # next to the fork's own
+    src_events = {p.name for p in (src / "tb").iterdir()}
+    assert src_events and src_events < {p.name for p in (new / "tb").iterdir()}
     actors = []
     for run in (src, new):
         ckpt = SACCheckpointer(run / "checkpoints")
