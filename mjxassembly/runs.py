@@ -266,13 +266,16 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         {"episodes", "invalid_starts", "success_rate", "success_ci95", "causes": {cause: share},
         "collisions": {"<group>-<group>": share of episodes that collided so}, "ik_failures":
         {"ur1" | "ur2": share of episodes that ended without IK for that arm}, "mean_length",
-        "mean_return", "collision_distance_mm"}}}`` (Pendulum: ``"return"`` instead of
+        "mean_return", "collision_distance_mm", "by_start"}}}`` (Pendulum: ``"return"`` instead of
         ``"hardware"``). ``invalid_starts``: resets that found no valid start in
         ``reset_rounds x reset_candidates`` draws (left out of every other entry, whose
         ``episodes`` are the rest). ``success_ci95`` is the Wilson 95 % interval;
         ``collision_distance_mm`` the quartiles ``[25, 50, 75 %]`` of the tool's distance to
         the nearest connector in the step before each collision (None without collisions):
-        how close the collisions came to success (``"success_distance_mm"``).
+        how close the collisions came to success (``"success_distance_mm"``); ``by_start`` the
+        success per target screw point (0-based, as observed) and by whether UR5e-2 moves
+        (its scripted LIN longer than `UR2_MOVES_M`): ``{"target_screw" | "ur2_moves": {value:
+        {"episodes", "success_rate"}}}``.
     """
     if episodes < 1 or num_envs < 1:
         raise ValueError(f"need episodes >= 1 and num_envs >= 1, got {episodes}, {num_envs}")
@@ -324,6 +327,7 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             "mean_return": float(res["return"].mean()),
             "collision_distance_mm": _quartiles_mm(
                 res["end_distance"][res["cause"] == FailureCause.COLLISION]),
+            "by_start": _by_start(res),
         }
         if still_baseline:
             still = _rollouts(fn, run.actor_params, vector, rounds, key_hw, still=True)
@@ -363,6 +367,11 @@ def format_evaluation(result: dict) -> str:
             ends += f"; collisions at {q[0]:.0f}/{q[1]:.0f}/{q[2]:.0f} mm from a connector"
         lines.append(f"{name:<12} {h['episodes']:>8} {h['success_rate']:>8.1%} "
                      f"{f'{lo:.2f}-{hi:.2f}':>13} {h['mean_length']:>7.1f}  {ends}")
+        for what, label in (("target_screw", "target screw"), ("ur2_moves", "UR5e-2 moves")):
+            groups = h.get("by_start", {}).get(what, {})
+            if len(groups) > 1:  # a split only where the starts differ
+                lines.append(f"{'':<12} by {label}: " + ", ".join(
+                    f"{v} {g['success_rate']:.1%} of {g['episodes']}" for v, g in groups.items()))
         if "still_arm" in h:
             st = h["still_arm"]
             pct = lambda v: "-" if v is None else f"{v:.1%}"  # noqa: E731
@@ -376,6 +385,22 @@ def format_evaluation(result: dict) -> str:
                      f"nearest connector in the step before; success is within "
                      f"{result['success_distance_mm']:.0f} mm)")
     return "\n".join(lines)
+
+
+UR2_MOVES_M = 1e-3
+"""A start whose UR5e-2 LIN (start to target screw point) is longer than this moves UR5e-2."""
+
+
+def _by_start(res: dict[str, np.ndarray]) -> dict[str, dict[str, dict[str, float]]]:
+    """The success split by what the start asked: ``{"target_screw": {index: {"episodes",
+    "success_rate"}}, "ur2_moves": {"yes" | "no": ...}}`` (only the values that occurred)."""
+    def split(labels):
+        return {str(v): {"episodes": int((labels == v).sum()),
+                         "success_rate": float(res["success"][labels == v].mean())}
+                for v in np.unique(labels)}
+
+    moves = np.where(res["ur2_travel"] > UR2_MOVES_M, "yes", "no")
+    return {"target_screw": split(res["target_screw"]), "ur2_moves": split(moves)}
 
 
 def _select_envs(res: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
@@ -419,6 +444,12 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
         reset_failed = state.metrics.get("reset_failed", zeros) > 0  # no valid start drawn
         distance = jax.vmap(env.connector_distance) if has_cause else (lambda s: zeros)
         start_distance = distance(state)
+        if has_cause:  # what the start asks of the episode, to split the outcomes by
+            ep = state.task.episode
+            target_screw = ep.target_screw.astype(jnp.int32)
+            ur2_travel = jnp.linalg.norm(ep.ur2_goal - ep.ur2_start, axis=-1)
+        else:
+            target_screw, ur2_travel = jnp.zeros((num_envs,), jnp.int32), zeros
 
         def step(carry, k):
             state, alive, ret, steps, success, cause, pairs, ik, end_distance = carry
@@ -445,7 +476,8 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
             step, init, length, lambda carry: carry[1], xs=jax.random.split(key_run, length))
         return {"return": ret, "length": steps, "success": success, "cause": cause,
                 "collision_pairs": pairs, "ik_failure": ik, "start_distance": start_distance,
-                "end_distance": end_distance, "reset_failed": reset_failed}
+                "end_distance": end_distance, "reset_failed": reset_failed,
+                "target_screw": target_screw, "ur2_travel": ur2_travel}
 
     return fn
 

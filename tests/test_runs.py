@@ -223,6 +223,12 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evalua
         assert 1 <= h["mean_length"] <= run.sac.episode_length
         lo, hi = h["success_ci95"]
         assert 0 <= lo <= h["success_rate"] <= hi <= 1
+        # the splits by start partition the episodes and their successes
+        for groups in h["by_start"].values():
+            assert sum(g["episodes"] for g in groups.values()) == h["episodes"]
+            assert sum(g["episodes"] * g["success_rate"] for g in groups.values()) == pytest.approx(
+                h["episodes"] * h["success_rate"])
+        assert set(h["by_start"]["ur2_moves"]) <= {"yes", "no"}
     # same seed, same episodes; the still-arm replay leaves the policy's numbers alone
     again = runs.evaluate(run, "final", episodes=2, num_envs=2)
     assert again == {**result, "hardware": {name: {k: v for k, v in h.items() if k != "still_arm"}
@@ -294,3 +300,21 @@ def test_wilson_interval():
     lo, hi = runs.wilson_interval(8, 10)
     assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
     assert runs.wilson_interval(0, 5)[0] == 0.0 and runs.wilson_interval(5, 5)[1] == 1.0
+
+
+def test_by_start_splits_the_outcomes_by_what_the_start_asked():
+    res = {"success": np.array([True, False, True, True]),
+           "target_screw": np.array([0, 1, 1, 0]),
+           "ur2_travel": np.array([0.0, 0.2, 0.0005, 0.3])}  # 0.5 mm: UR5e-2 stays
+    assert runs._by_start(res) == {
+        "target_screw": {"0": {"episodes": 2, "success_rate": 1.0},
+                         "1": {"episodes": 2, "success_rate": 0.5}},
+        "ur2_moves": {"no": {"episodes": 2, "success_rate": 1.0},
+                      "yes": {"episodes": 2, "success_rate": 0.5}},
+    }
+    table = runs.format_evaluation({
+        "run_dir": "r", "step": 1, "deterministic": True, "stage": "11", "success_distance_mm": 15.0,
+        "hardware": {"hinge_track": {"episodes": 4, "success_rate": 0.75, "success_ci95": (0.3, 0.95),
+                                     "causes": {}, "mean_length": 30.0, "by_start": runs._by_start(res)}}})
+    assert "by target screw: 0 100.0% of 2, 1 50.0% of 2" in table
+    assert "by UR5e-2 moves: no 100.0% of 2, yes 50.0% of 2" in table
