@@ -16,9 +16,9 @@ unless ``--engine`` says otherwise). Pendulum runs report the mean return.
 
 Collisions also report how far the tool was from the nearest connector in the step before
 (quartiles, mm; success is within 15 mm by default). Where the starts differ, the success is
-also split by the target screw point and by whether UR5e-2 moves. ``--still-baseline`` replays the same
-starts with UR5e-1 held still: where UR5e-2's scripted move hits a still arm, the policy had
-to dodge; where it does not, the policy's collisions are its own.
+also split by the target screw point and by whether UR5e-2 moves. ``--still-baseline``
+replays the same starts with UR5e-1 held still: where UR5e-2's scripted move hits a still
+arm, the policy had to dodge; where it does not, the policy's collisions are its own.
 """
 
 from __future__ import annotations

@@ -30,9 +30,10 @@ time budget does not include it (about one compile of the episode program plus t
 
 ``--keep-best`` also keeps the actor of the chunk that scored best on the training episodes
 (`mjxassembly.sac.BestPolicy` with `CurriculumHook.final_stage_score`: at the final stage, the
-lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_policy/`` and, with ``--final-eval``, evaluates it on
-the same fresh starts as the final actor. Task 2's stage-11 windows trade the hardware against
-each other by 0.05-0.10, so the last actor may be caught in one hardware's dip.
+lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_policy/`` and,
+with ``--final-eval``, evaluates it on the same fresh starts as the final actor. Task 2's
+stage-11 windows trade the hardware against each other by 0.05-0.10, so the last actor may be
+caught in one hardware's dip.
 
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
 cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint
@@ -119,8 +120,8 @@ def run(mode: str, args, t_script: float) -> dict:
     if args.keep_best:
         from mjxassembly.sac import BestPolicy
 
-        best = BestPolicy(
-            hook.final_stage_score if mode == "curriculum" else last_100_score(config.success_window))
+        best = BestPolicy(hook.final_stage_score if mode == "curriculum"
+                          else last_100_score(config.success_window))
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
     out = Path(args.out)
@@ -161,7 +162,7 @@ def run(mode: str, args, t_script: float) -> dict:
     # machine, since this script keeps no checkpoint (no curriculum: the final stage throughout)
     if mode == "curriculum":
         curriculum, stage = hook.curriculum, int(last.get("curriculum/stage", 0))
-        insertions = [e["stage"] for e in hook.history if e["event"] == "insert"]
+        insertions = list(hook.insertions)
     else:
         curriculum, stage, insertions = task, len(task.stages) - 1, []
     env_steps = int(last.get("step", 0))
@@ -172,9 +173,11 @@ def run(mode: str, args, t_script: float) -> dict:
         result["final_eval"] = final_evaluation(env, config, actor_params, curriculum, env_steps,
                                                 out, args.final_eval)
     if best is not None:
-        result["best_policy"] = {"step": best.step, "score": None if best.step is None else best.value}
+        result["best_policy"] = {"step": best.step,
+                                 "score": None if best.step is None else best.value}
         if best.params is not None:
-            what = "its worst hardware's stage window" if mode == "curriculum" else "its last-100 success"
+            what = ("its worst hardware's stage window" if mode == "curriculum"
+                    else "its last-100 success")
             print(f"best chunk: env step {best.step}, score {best.value:.3f} ({what})")
             result["best_policy"]["policy_dir"] = str(runs.save_policy(
                 out / f"{mode}_best_policy", sac=config, args=vars(args), task=args.task,

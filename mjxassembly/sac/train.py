@@ -715,7 +715,8 @@ class Trainer:
             return reset(None)
         return jax.lax.cond(jnp.any(mask), reset, lambda _: env_state, None)
 
-    def _epoch(self, s: TrainingState, _, always_update: bool = False) -> tuple[TrainingState, dict]:
+    def _epoch(self, s: TrainingState, _,
+               always_update: bool = False) -> tuple[TrainingState, dict]:
         c = self.config
         key, key_act, key_random, key_reset, key_update = jax.random.split(s.key, 5)
 
@@ -801,7 +802,8 @@ class Trainer:
         # those itself, and the epoch holds no second copy of its reset program: for the MJX
         # installation env a 20k-line graph, a large share of the epoch's compile time).
         if not self.self_resetting:
-            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra, branch=not always_update)
+            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra,
+                                          branch=not always_update)
         elif "valid" not in nxt.info:
             broken = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
             env_state = self._reset_where(nxt, broken, key_reset, extra)
@@ -839,7 +841,7 @@ class Trainer:
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
             return carry, zeros, jnp.ones((), bool)
 
-        if always_update:  # the chunk started with learning_starts transitions in (`run_chunk`)
+        if always_update:  # the chunk started with learning_starts transitions in (`always_updates`)
             do_update = jnp.ones((), bool)
             carry, update_metrics, finite = updates(carry)
         else:
@@ -867,7 +869,8 @@ class Trainer:
         )
         return new, metrics
 
-    def _chunk(self, s: TrainingState, n: int, always_update: bool = False) -> tuple[TrainingState, dict]:
+    def _chunk(self, s: TrainingState, n: int,
+               always_update: bool = False) -> tuple[TrainingState, dict]:
         epoch = functools.partial(self._epoch, always_update=always_update)
         s, ms = jax.lax.scan(epoch, s, None, length=n)
         finite = _tree_finite((s.actor_params, s.critic_params, s.log_alpha))
@@ -1029,7 +1032,7 @@ def train(
         policy_params_fn: called as ``policy_params_fn(env_steps, metrics, actor_params)``
             after every chunk (after ``progress_fn``), as Brax's ``policy_params_fn``. The
             parameters are the live device arrays of the training state, which the next chunk
-            donates: copy what is kept (``jax.device_get``), e.g. `BestPolicy`.
+            donates: copy what is kept, as `BestPolicy` does.
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
