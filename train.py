@@ -362,7 +362,7 @@ def main(argv=None) -> int:
     resume = args.resume is not None
     devices = args.devices  # a resumed run may use another device count
     if resume:
-        from mjxassembly.runs import upgrade_args
+        from mjxassembly.runs import upgrade_args, upgrade_sac
 
         run_dir = Path(args.resume)
         config_path = run_dir / "config.json"
@@ -375,7 +375,11 @@ def main(argv=None) -> int:
         # Flags an older run did not have take the values it trained with, not today's defaults.
         args = argparse.Namespace(**{**defaults, **upgrade_args(saved["args"]), "steps": steps,
                                      "resume": str(run_dir), "devices": devices})
-        sac = SACConfig(**{**saved["sac"], "num_timesteps": steps})
+        try:
+            sac = SACConfig(**{**upgrade_sac(saved["sac"], f"--resume {run_dir}"),
+                               "num_timesteps": steps})
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
     else:
         name = "pendulum" if args.env == "pendulum" else args.task
         run_dir = Path(args.run_dir or f"runs/{name}-{time.strftime('%Y%m%d-%H%M%S')}")

@@ -95,8 +95,6 @@ def precompile(env, config, hook, key) -> float:
     trainer = get_trainer(env, config, hook)
     state = trainer.init(key)
     trainer.compile_chunk(state, config.epochs_per_chunk)
-    if config.cond_free_epochs:  # the program of the chunks after learning_starts
-        trainer.compile_chunk(state, config.epochs_per_chunk, always_update=True)
     jax.block_until_ready(trainer.evaluate(state.actor_params, key, state.extra))
     del state
     return time.perf_counter() - t0

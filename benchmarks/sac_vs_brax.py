@@ -128,7 +128,6 @@ def _our_config(env, episode_length, args) -> SACConfig:
         obs_dtype=args.obs_dtype,
         seed=args.seed,
         fused_optimizer=args.fused_optimizer,
-        cond_free_epochs=args.cond_free_epochs,
     )
 
 
@@ -237,9 +236,6 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
-    p.add_argument("--cond-free-epochs", action="store_true",
-                   help="ours with SACConfig.cond_free_epochs (the chunks after learning_starts "
-                        "without the epoch's lax.conds: updates and trainer resets)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--trace", metavar="DIR",

@@ -42,6 +42,27 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+RETIRED_SAC_FIELDS = {"cond_free_epochs": False}
+"""`SACConfig` fields that runs saved and that are gone, with the value that trained as today's
+code does (``cond_free_epochs``: a second chunk program without the epoch's ``lax.cond``\ s,
+removed when the H200 measured no gain, benchmarks/RESULTS.md "SAC vs Brax")."""
+
+
+def upgrade_sac(fields: Mapping[str, Any], where: str = "run") -> dict[str, Any]:
+    """A copy of a run's saved ``SACConfig`` fields without the `RETIRED_SAC_FIELDS`.
+
+    Raises:
+      ValueError: naming ``where``, when a retired field holds another value than the one
+        today's code trains with (that run cannot be continued as it was).
+    """
+    out = dict(fields)
+    for name, value in RETIRED_SAC_FIELDS.items():
+        if name in out and out.pop(name) != value:
+            raise ValueError(f"{where}: trained with SACConfig.{name}={fields[name]!r}, a setting "
+                             f"this version no longer has (it trains as {name}={value!r})")
+    return out
+
+
 def add_ur1_setback_argument(parser, note: str = "") -> None:
     """Add ``--ur1-setback M`` (`InstallationConfig.ur1_setback`, default 0 = the thesis's
     station) to an ``argparse`` parser; ``note`` ends its help (e.g. when it applies). The

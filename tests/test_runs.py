@@ -36,6 +36,22 @@ def test_upgrade_args_reads_flags_of_older_runs_as_they_trained():
     assert runs.upgrade_args(new) == new and old == {"reward": "r3", "shuffle_connectors": "off"}
 
 
+def test_upgrade_sac_drops_retired_fields_at_the_value_runs_trained_with(pendulum_run, tmp_path):
+    saved = {"num_envs": 8, "cond_free_epochs": False}
+    assert runs.upgrade_sac(saved) == {"num_envs": 8} and "cond_free_epochs" in saved
+    with pytest.raises(ValueError, match=r"runs/x: trained with SACConfig.cond_free_epochs=True"):
+        runs.upgrade_sac({"cond_free_epochs": True}, "runs/x")
+    # a resume of a run saved with the retired setting on stops with that message, nothing trained
+    import shutil
+    run_dir = tmp_path / "old"
+    shutil.copytree(pendulum_run, run_dir)
+    config = json.loads((run_dir / "config.json").read_text())
+    config["sac"]["cond_free_epochs"] = True
+    (run_dir / "config.json").write_text(json.dumps(config))
+    with pytest.raises(SystemExit, match=f"--resume {run_dir}: trained with SACConfig.cond_free"):
+        train_script.main(["--resume", str(run_dir), "--steps", "800", "--no-plots"])
+
+
 def test_load_run_restores_the_checkpointed_actor(pendulum_run):
     run = runs.load_run(pendulum_run)
     assert run.step == 400 and run.curriculum is None and run.sac.hidden_sizes == (16, 16)

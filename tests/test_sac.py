@@ -364,7 +364,6 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"scripted_fraction": 1.5}, "scripted_fraction"),
         ({"scripted_fraction": -0.1}, "scripted_fraction"),
         ({"fused_optimizer": "yes"}, "fused_optimizer"),
-        ({"cond_free_epochs": 1}, "cond_free_epochs"),
     ],
 )
 def test_config_validation(changes, message):
@@ -694,39 +693,6 @@ def test_fused_optimizer_runs_the_same_adam_on_a_flat_vector():
     # and a run with it trains end to end
     trained, metrics = train(PENDULUM, dataclasses.replace(config, fused_optimizer=True))
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(trained)) and metrics["env_steps"] == 1000
-
-
-def test_cond_free_epochs_take_the_same_gradient_steps():
-    # learning starts inside the third of ten chunks (250 transitions, 100 per chunk): chunks
-    # 1-3 run the epoch with its conds, chunks 4-10 the second program, whose epochs update
-    # unconditionally and reset ended envs by a select
-    config = pendulum_config(num_timesteps=1000, epochs_per_chunk=100, learning_starts=250)
-    free = dataclasses.replace(config, cond_free_epochs=True)
-    _, mb = train(PENDULUM, free)
-    trainer = get_trainer(PENDULUM, free)
-    assert set(trainer._compiled) == {(100, False), (100, True)}
-    assert mb["training/grad_steps"] == 751 and np.isfinite(mb["training/critic_loss"])  # epochs 249-999
-    # the same arithmetic: from one state, a chunk of each program gives the same state (to
-    # float rounding: the two programs are compiled separately, and over a whole run the
-    # rounding grows chaotically, as between any two compilations of SAC)
-    state = trainer.init(jax.random.PRNGKey(0))
-    for _ in range(3):
-        assert not trainer.always_updates(state)
-        state, _ = trainer.compile_chunk(state, 100, False)(state)
-    assert trainer.always_updates(state) and int(state.buffer.size) == 300
-    with_cond, m_cond = trainer.compile_chunk(state, 100, False)(jax.tree.map(jnp.copy, state))
-    without, m_free = trainer.compile_chunk(state, 100, True)(state)
-    for x, y in zip(jax.tree.leaves((with_cond.actor_params, with_cond.critic_params, with_cond.log_alpha)),
-                    jax.tree.leaves((without.actor_params, without.critic_params, without.log_alpha))):
-        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5)
-    assert int(with_cond.grad_steps) == int(without.grad_steps) == 151
-    # the 200-step episode that ends in the chunk's last epoch is reset by a select, not a cond
-    assert int(with_cond.episodes) == int(without.episodes) == 2
-    np.testing.assert_allclose(with_cond.env_state.obs, without.env_state.obs, rtol=1e-5, atol=1e-5)
-    assert bool(jnp.all(with_cond.key == without.key))
-    assert float(m_cond["training/q"]) == pytest.approx(float(m_free["training/q"]), rel=1e-4)
-    # off (the default), the trainer never asks for the second program
-    assert not get_trainer(PENDULUM, config).always_updates(without)
 
 
 def test_reach_success_is_tracked_and_learned():

@@ -133,18 +133,6 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
-        cond_free_epochs: a chunk that starts with ``learning_starts`` transitions in the
-            buffer runs a second compiled program whose epochs take their gradient steps
-            unconditionally, instead of the epoch's ``lax.cond`` on the buffer size (XLA:GPU
-            copies a ``cond``'s predicate to the host and waits for it, every epoch), and, for
-            an env that does not reset itself, reset the ended envs by computing a reset for
-            every env and selecting, instead of a second ``cond`` (a reset per env and
-            epoch: cheap for Pendulum, costly for an env whose reset is heavy). The same
-            arithmetic (bit-identical states with XLA's default CPU flags; two programs compiled
-            apart may round differently under others); the earlier chunks keep the ``cond``.
-            Costs one more compile of the chunk, the env step included: worth it where the epoch
-            is short and launch-bound (Pendulum on a GPU), not where the env's compile dominates.
-            Off by default until a GPU measures a gain (benchmarks/RESULTS.md, SAC vs Brax).
     """
 
     num_envs: int = 1
@@ -178,7 +166,6 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
-    cond_free_epochs: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -188,9 +175,8 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        for name in ("fused_optimizer", "cond_free_epochs"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                fail(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.fused_optimizer, (bool, np.bool_)):
+            fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "num_eval_envs",
@@ -591,7 +577,7 @@ class Trainer:
         self._vstep = jax.vmap(env.step)
         self.state_sharding = self._state_sharding()
         self.init = jax.jit(self._init, out_shardings=self.state_sharding)
-        self._compiled: dict[tuple[int, bool], Any] = {}
+        self._compiled: dict[int, Any] = {}
         self.evaluate = jax.jit(self._evaluate, out_shardings=sharding.replicated(self.mesh))
         split, whole = P(sharding.DATA_AXIS), P()
         rows = replay.ReplayBuffer(data=split, write=whole, size=whole)
@@ -702,21 +688,14 @@ class Trainer:
 
     # ----- one epoch -------------------------------------------------------------------------
 
-    def _reset_where(self, env_state: State, mask: jax.Array, key: jax.Array, extra: Any,
-                     branch: bool = True) -> State:
-        """``env_state`` with the ``mask`` envs reset by the hook; ``branch``: only when some
-        env is masked (a ``lax.cond``), else computed for every epoch and selected (no host
-        round trip on a GPU; the same states)."""
+    def _reset_where(self, env_state: State, mask: jax.Array, key: jax.Array, extra: Any) -> State:
         def reset(_):
             fresh = self.hook.reset(self.env, extra, jax.random.split(key, mask.shape[0]))
             return _select(mask, fresh, env_state)
 
-        if not branch:
-            return reset(None)
         return jax.lax.cond(jnp.any(mask), reset, lambda _: env_state, None)
 
-    def _epoch(self, s: TrainingState, _,
-               always_update: bool = False) -> tuple[TrainingState, dict]:
+    def _epoch(self, s: TrainingState, _) -> tuple[TrainingState, dict]:
         c = self.config
         key, key_act, key_random, key_reset, key_update = jax.random.split(s.key, 5)
 
@@ -802,8 +781,7 @@ class Trainer:
         # those itself, and the epoch holds no second copy of its reset program: for the MJX
         # installation env a 20k-line graph, a large share of the epoch's compile time).
         if not self.self_resetting:
-            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra,
-                                          branch=not always_update)
+            env_state = self._reset_where(nxt, done | ~valid, key_reset, extra)
         elif "valid" not in nxt.info:
             broken = ~jnp.all(jnp.isfinite(nxt.obs.reshape(nxt.obs.shape[0], -1)), axis=-1)
             env_state = self._reset_where(nxt, broken, key_reset, extra)
@@ -841,12 +819,8 @@ class Trainer:
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
             return carry, zeros, jnp.ones((), bool)
 
-        if always_update:  # the chunk started with learning_starts transitions in (`always_updates`)
-            do_update = jnp.ones((), bool)
-            carry, update_metrics, finite = updates(carry)
-        else:
-            do_update = buffer.size >= jnp.maximum(c.learning_starts, 1)
-            carry, update_metrics, finite = jax.lax.cond(do_update, updates, no_updates, carry)
+        do_update = buffer.size >= jnp.maximum(c.learning_starts, 1)
+        carry, update_metrics, finite = jax.lax.cond(do_update, updates, no_updates, carry)
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
 
         new = TrainingState(
@@ -869,10 +843,8 @@ class Trainer:
         )
         return new, metrics
 
-    def _chunk(self, s: TrainingState, n: int,
-               always_update: bool = False) -> tuple[TrainingState, dict]:
-        epoch = functools.partial(self._epoch, always_update=always_update)
-        s, ms = jax.lax.scan(epoch, s, None, length=n)
+    def _chunk(self, s: TrainingState, n: int) -> tuple[TrainingState, dict]:
+        s, ms = jax.lax.scan(self._epoch, s, None, length=n)
         finite = _tree_finite((s.actor_params, s.critic_params, s.log_alpha))
         s = s.replace(nonfinite=s.nonfinite | ~finite)
         updated = ms["updated"]
@@ -897,29 +869,19 @@ class Trainer:
     def run_chunk(self, state: TrainingState, n: int) -> tuple[TrainingState, dict]:
         """Run ``n`` epochs (compiled once per distinct ``n``); ``state`` is donated and must
         be laid out as `place` does."""
-        return self.compile_chunk(state, n, self.always_updates(state))(state)
+        return self.compile_chunk(state, n)(state)
 
-    def always_updates(self, state: TrainingState) -> bool:
-        """Whether a chunk from ``state`` may run the program without the update ``cond``:
-        ``SACConfig.cond_free_epochs`` and ``learning_starts`` transitions already in (the
-        buffer never shrinks, so every epoch of the chunk would update). Reads the buffer size
-        back to the host, only with the setting on."""
-        c = self.config
-        return bool(c.cond_free_epochs) and int(state.buffer.size) >= max(c.learning_starts, 1)
-
-    def compile_chunk(self, state: TrainingState, n: int, always_update: bool = False):
-        """Ahead-of-time compiled chunk of ``n`` epochs for states shaped like ``state``;
-        ``always_update``: the program whose epochs update unconditionally (`always_updates`)."""
-        key = (n, bool(always_update))
-        if key not in self._compiled:
+    def compile_chunk(self, state: TrainingState, n: int):
+        """Ahead-of-time compiled chunk of ``n`` epochs for states shaped like ``state``."""
+        if n not in self._compiled:
             fn = jax.jit(
-                functools.partial(self._chunk, n=n, always_update=bool(always_update)),
+                functools.partial(self._chunk, n=n),
                 in_shardings=(self.state_sharding,),
                 out_shardings=(self.state_sharding, sharding.replicated(self.mesh)),
                 donate_argnums=0,
             )
-            self._compiled[key] = fn.lower(state).compile()
-        return self._compiled[key]
+            self._compiled[n] = fn.lower(state).compile()
+        return self._compiled[n]
 
     # ----- evaluation ------------------------------------------------------------------------
 
@@ -966,7 +928,7 @@ class Trainer:
 
 _STATE_FIELDS_FREE = frozenset(
     {"num_timesteps", "eval_interval", "num_eval_envs", "checkpoint_interval", "max_checkpoints",
-     "epochs_per_chunk", "cond_free_epochs"}
+     "epochs_per_chunk"}
 )
 """Config fields that may differ between a checkpointed run and its resumption."""
 
@@ -1098,7 +1060,7 @@ def train(
         while epoch < c.num_epochs:
             n = min(c.epochs_per_chunk, c.num_epochs - epoch)
             t0 = time.perf_counter()
-            fn = trainer.compile_chunk(state, n, trainer.always_updates(state))
+            fn = trainer.compile_chunk(state, n)
             t1 = time.perf_counter()
             state, m = fn(state)
             m = jax.device_get(m)
