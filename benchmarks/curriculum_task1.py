@@ -96,6 +96,18 @@ def stage_entries(history, rows):
     ]
 
 
+def sac_config(args, gpu: bool):
+    """The run's `SACConfig`: `sac_run.installation_sac_config` of the flags, with
+    ``--lr-window`` as ``success_window`` (the episodes the thesis's LR rule reads: with a
+    curriculum, the last ones of the current stage, at most the curriculum's window)."""
+    import dataclasses
+
+    config = sac_run.installation_sac_config(
+        args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
+        buffer_size=args.buffer_size, network=args.network, scripted_fraction=args.scripted_explore)
+    return dataclasses.replace(config, success_window=args.lr_window)
+
+
 def run(mode: str, args, t_script: float) -> dict:
     import jax
 
@@ -103,10 +115,7 @@ def run(mode: str, args, t_script: float) -> dict:
     from mjxassembly import runs
     from mjxassembly.envs.installation_task import FAILURE_NAMES
 
-    gpu = jax.default_backend() == "gpu"
-    config = sac_run.installation_sac_config(
-        args.steps, args.num_envs, gpu, seed=args.seed, grad_updates=args.grad_updates,
-        buffer_size=args.buffer_size, network=args.network, scripted_fraction=args.scripted_explore)
+    config = sac_config(args, jax.default_backend() == "gpu")
     num_envs = config.num_envs
     # the same flags -> InstallationConfig mapping as train.py's runs (R3, task observation)
     env = runs.installation_env(vars(args))
@@ -132,6 +141,7 @@ def run(mode: str, args, t_script: float) -> dict:
     result = {
         "mode": mode, "task": args.task, **sac_run.run_summary(rows, stopped, env, config, compile_s),
         "seed": args.seed, "hidden_sizes": list(config.hidden_sizes), "ur1_setback": args.ur1_setback,
+        "lr_window": config.success_window,
         "grad_updates_per_step": config.grad_updates_per_step,
         "env_steps_planned": config.num_timesteps,
         "eval_success_rate_latest": sac_run.last_value(rows, "eval/success_rate"),
@@ -318,6 +328,10 @@ def main(argv=None) -> int:
     from mjxassembly.runs import add_ur1_setback_argument
 
     add_ur1_setback_argument(p)
+    p.add_argument("--lr-window", type=int, default=100, metavar="N",
+                   help="episodes whose success rate the LR rule compares with 0.75 and 0.95 "
+                        "(SACConfig.success_window; default 100, the thesis's; with the "
+                        "curriculum the last N of the current stage, N <= its 1,000-episode window)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
@@ -334,6 +348,12 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.final_eval < 0:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
+    from mjxassembly.curriculum import CurriculumConfig
+
+    most = None if args.no_curriculum else CurriculumConfig().window
+    if args.lr_window < 1 or (most is not None and args.lr_window > most):
+        p.error(f"--lr-window must be 1-{most or 'any'} episodes"
+                + (" (the curriculum's stage window)" if most else "") + f", got {args.lr_window}")
     if args.no_curriculum and args.task != "task1":
         p.error("--no-curriculum is Task 1's baseline (one top task); use --task task1")
     out = Path(args.out)

@@ -137,6 +137,18 @@ def test_best_policy_keeps_a_copy_of_the_best_chunks_actor(tmp_path):
     assert (empty.step, empty.params, empty.value) == (None, None, -math.inf)
 
 
+def test_lr_window_flag_sets_the_lr_rules_window(capsys):
+    import argparse
+
+    args = argparse.Namespace(steps=400, num_envs=4, seed=0, grad_updates=2, buffer_size=4096,
+                              network="mlp", scripted_explore=0.0, lr_window=1000)
+    assert curriculum_task1.sac_config(args, gpu=False).success_window == 1000
+    for bad in ("0", "1001"):
+        with pytest.raises(SystemExit):
+            curriculum_task1.main(["--lr-window", bad, "--quick"])
+        assert "--lr-window must be 1-1000 episodes" in capsys.readouterr().err
+
+
 def test_keep_best_score_of_a_no_curriculum_run():
     last_100 = curriculum_task1.last_100_score()
     assert last_100({"training/window_episodes": 100.0, "training/success_rate": 0.9}) == 0.9
