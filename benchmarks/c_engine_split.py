@@ -28,6 +28,7 @@ and prints the share that leaves the pool. Compare it with `physics_throughput.p
 
     python benchmarks/c_engine_split.py                                  # batches 256 1024 4096
     python benchmarks/c_engine_split.py --device default --project 16    # on a GPU host
+    python benchmarks/c_engine_split.py --rows-per-copy 1000000          # copies on one thread
 """
 
 from __future__ import annotations
@@ -126,13 +127,17 @@ def main(argv=None) -> None:
     p.add_argument("--device-sites", choices=("auto", "on", "off"), default="auto",
                    help="the engine's site-pose path (physics._CEngine.device_sites; auto: "
                         "from the body poses on the JAX side only off a CPU)")
+    p.add_argument("--rows-per-copy", type=int, default=None, metavar="R",
+                   help="the engine's _ROWS_PER_COPY: blocks of at least R rows go to the copy "
+                        "threads (default: the engine's, 512; a value above the batch copies on "
+                        "one thread, as before the copy threads)")
     p.add_argument("--project", type=int, default=16, metavar="N",
                    help="threads to project the pool's share onto")
     p.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = p.parse_args(argv)
-    for name in ("calls", "substeps", "repeats", "project"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be >= 1")
+    for name in ("calls", "substeps", "repeats", "project", "rows_per_copy"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
     if any(b < 1 for b in args.batches):
         p.error("--batches must be >= 1")
     scene = load_scene(args.scene)
@@ -143,10 +148,13 @@ def main(argv=None) -> None:
                                nthread=nthread)
     if args.device_sites != "auto":
         model._impl.device_sites = args.device_sites == "on"
+    if args.rows_per_copy is not None:
+        model._impl._ROWS_PER_COPY = args.rows_per_copy
     device = jax.devices("cpu")[0] if args.device == "cpu" else None
     print(f"# {time.strftime('%Y-%m-%d')}  {jax.devices()[0].device_kind} ({jax.default_backend()}),"
           f" {len(os.sched_getaffinity(0))} CPUs, {nthread} C threads, scan on {args.device},"
           f" {args.substeps} substeps per call, device sites {args.device_sites},"
+          f" rows per copy {model._impl._ROWS_PER_COPY},"
           f" jax {jax.__version__}")
     print(f"{'batch':>6} {'call ms':>9} {'jax side':>9} {'host ms':>9} {'host ser.':>9} {'rollout':>9} "
           f"{'serial us/env':>14} {'pool share':>10} {f'pool at {args.project} thr':>15}")

@@ -57,6 +57,7 @@ import copy
 import math
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence, Union
 
@@ -631,6 +632,7 @@ class _CEngine:
         self._batch = None  # mujoco.batch.Batch, grown to the largest batch seen
         self._expanded: set = set()  # PARAM_FIELDS some rows of the Batch override
         self._lock = threading.Lock()
+        self._copiers: Optional[ThreadPoolExecutor] = None  # `_by_rows`' threads, made on first use
         self._member = model._membership
         self._shapes = {
             "time": (), "qpos": (m.nq,), "qvel": (m.nv,), "act": (m.na,),
@@ -743,8 +745,12 @@ class _CEngine:
             b = self._get_batch(n)
             ids = None if n == b.nsim else np.arange(n, dtype=np.int32)
             rows = b.state
-            rows[:n, :a] = packed[:, :a]
-            rows[:n, m0:m1] = packed[:, a:]
+
+            def write(lo, hi):
+                rows[lo:hi, :a] = packed[lo:hi, :a]
+                rows[lo:hi, m0:m1] = packed[lo:hi, a:]
+
+            self._by_rows(n, write)
             if u1 > u0:
                 rows[:n, u0:u1] = self._row0[u0:u1]
             for name, p in zip(names, params_in):
@@ -763,16 +769,22 @@ class _CEngine:
                 ncon, qrec = rec["ncon"], rec["qpos"]
             else:
                 b.step(ids, nstep=substeps)
-            with np.errstate(over="ignore", invalid="ignore"):  # diverged envs: inf/NaN
-                small = np.concatenate(
-                    [rows[:n, : self._ctrl_at]]
-                    + [b.bind(f)[:n].reshape(n, -1) for f in bodies],
-                    axis=1, dtype=dtype,
-                )
-                sites = [
-                    b.bind(f)[:n].astype(dtype).reshape(lead + shape)
-                    for f, shape in zip(site_fields, ((-1, 3), (-1, 3, 3)))
-                ]
+            # float64 -> dtype into preallocated outputs, row blocks on the copy threads
+            parts = [rows[:n, : self._ctrl_at]] + [b.bind(f)[:n].reshape(n, -1) for f in bodies]
+            cols = np.cumsum([0] + [x.shape[1] for x in parts])
+            small = np.empty((n, cols[-1]), dtype)
+            site_src = [b.bind(f)[:n].reshape(n, -1) for f in site_fields]
+            site_out = [np.empty(x.shape, dtype) for x in site_src]
+
+            def convert(lo, hi):
+                for x, c0, c1 in zip(parts, cols[:-1], cols[1:]):
+                    small[lo:hi, c0:c1] = x[lo:hi]
+                for x, out in zip(site_src, site_out):
+                    out[lo:hi] = x[lo:hi]
+
+            self._by_rows(n, convert)
+            sites = [out.reshape(lead + shape)
+                     for out, shape in zip(site_out, ((-1, 3), (-1, 3, 3)))]
             contacts = np.zeros((n, g, g), bool)
             if g:
                 hits = np.argwhere(ncon > 0)  # (env, substep), by env
@@ -783,6 +795,35 @@ class _CEngine:
             *sites,
             contacts.reshape(lead + (g, g)),
         )
+
+    _ROWS_PER_COPY = 512
+    """Rows below which one thread copies a block (a hand-off to a thread costs ~20 us)."""
+
+    def _by_rows(self, n: int, fn) -> None:
+        """Run ``fn(lo, hi)`` over blocks of the rows ``[0, n)``, on up to ``nthread`` threads
+        (the caller's and the copy pool's; numpy releases the GIL for copies and casts).
+
+        This is the serial part of a call: with the pool's threads idle, the float32 <->
+        float64 copies of the state, outputs and site poses would otherwise run on one thread
+        while the step itself runs on all (benchmarks/c_engine_split.py). The copies are
+        exact, so the blocks change no value. Diverged rows overflow float32 quietly.
+        """
+        k = min(self._nthread, n // self._ROWS_PER_COPY)
+
+        def run(lo, hi):
+            with np.errstate(over="ignore", invalid="ignore"):  # diverged envs: inf/NaN
+                fn(lo, hi)
+
+        if k <= 1:
+            run(0, n)
+            return
+        if self._copiers is None:
+            self._copiers = ThreadPoolExecutor(self._nthread - 1, thread_name_prefix="c-engine-copy")
+        bounds = [n * i // k for i in range(k + 1)]
+        futures = [self._copiers.submit(run, lo, hi) for lo, hi in zip(bounds[1:-1], bounds[2:])]
+        run(bounds[0], bounds[1])
+        for f in futures:
+            f.result()
 
     def _contacts(self, hits, packed, qrec, contacts) -> None:
         """Write the contact matrices of the (env, substep) pairs ``hits`` into ``contacts``.

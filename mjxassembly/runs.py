@@ -44,7 +44,7 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
 
 RETIRED_SAC_FIELDS = {"cond_free_epochs": False}
 """`SACConfig` fields that runs saved and that are gone, with the value that trained as today's
-code does (``cond_free_epochs``: a second chunk program without the epoch's ``lax.cond``\ s,
+code does (``cond_free_epochs``: a second chunk program without the epoch's two ``lax.cond``,
 removed when the H200 measured no gain, benchmarks/RESULTS.md "SAC vs Brax")."""
 
 

@@ -14,6 +14,8 @@ rad/s on qvel. The force sensor reads the same solver forces: its error is 1e-4 
 force in the batch (about 250 N here, so 2.5e-2 N) plus 1e-3 N, whatever the element's own size.
 """
 
+import warnings
+
 import mujoco
 import numpy as np
 import jax
@@ -327,6 +329,27 @@ def test_c_engine_thread_count_does_not_change_results():
         out.append(_np(run(qpos, qvel, ctrl)))
     np.testing.assert_array_equal(out[0].qpos, out[1].qpos)
     np.testing.assert_array_equal(out[0].contacts, out[1].contacts)
+
+
+def test_c_engine_copy_threads_change_no_value():
+    """The host copies split over row blocks (``_by_rows``) give the one-thread copies' values,
+    for both site-pose paths, uneven blocks and a diverged row (float32 overflow, quietly)."""
+    qpos, qvel, ctrl = _random_states(mujoco.MjModel.from_xml_string(TEST_XML), 301, seed=5)
+    qvel[7] = 1e30  # a runaway env: its float64 state may overflow float32 on the way out
+    out = {}
+    for device_sites in (False, True):
+        for rows in (100, 10**9):  # 3 blocks of 100-101 rows; one thread
+            model = physics.make_model(TEST_XML, engine="c", contact_groups=GROUPS, nthread=3)
+            model._impl.device_sites, model._impl._ROWS_PER_COPY = device_sites, rows
+            run = jax.vmap(lambda q, v, u: model.step(model.reset(q, v), u, 2))
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", RuntimeWarning)  # no overflow warning escapes
+                out[device_sites, rows] = _np(run(qpos, qvel, ctrl))
+            assert (model._impl._copiers is not None) == (rows == 100)
+        for a, b in zip(jax.tree.leaves(out[device_sites, 100]),
+                        jax.tree.leaves(out[device_sites, 10**9])):
+            np.testing.assert_array_equal(a, b)
+    assert bool(out[False, 100].diverged[7]) and int(out[False, 100].diverged.sum()) == 1
 
 
 def test_c_engine_restores_overridden_fields_between_calls(models):
