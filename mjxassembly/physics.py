@@ -557,7 +557,8 @@ class _CEngine:
     host work of a call is a fixed number of vectorised numpy operations, whatever the batch
     size, and one ``Batch.step(nstep=substeps)`` runs every env's substeps on ``nthread`` C++
     threads without the GIL. Everything outside that step is serial and limits the scaling
-    with the cores, so the call moves few, large arrays:
+    with the cores (benchmarks/c_engine_split.py measures it), so the call moves few, large
+    arrays, and copies them in row blocks on up to ``nthread`` threads (`_by_rows`):
 
     * In: the state fields are packed on the JAX side into one ``[n, nin]`` row per env
       (``time, qpos, qvel, act, history, qacc_warmstart, ctrl`` then ``mocap_pos,
