@@ -34,6 +34,8 @@ and prints the share that leaves the pool. Compare it with `physics_throughput.p
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import os
 import time
@@ -58,47 +60,51 @@ def _best(fn, repeats: int) -> float:
 def split(model: physics.Model, batch: int, calls: int, substeps: int, repeats: int,
           device=None) -> dict:
     """The call-time split of one batch (seconds per call; see the module docstring)."""
-    eng = model._impl
-    if not hasattr(eng, "_host"):
+    if model.engine != "c":
         raise ValueError(f"c_engine_split: the model's engine is {model.engine!r}, not 'c'")
-    per_call = lambda: batch * substeps / max(  # noqa: E731
-        bench_interface(model, batch, calls, substeps, device)["rate"] for _ in range(repeats))
+    eng = model._impl
+
+    def per_call() -> float:
+        rate = max(bench_interface(model, batch, calls, substeps, device)["rate"]
+                   for _ in range(repeats))
+        return batch * substeps / rate
+
     call = per_call()
     # the rows _host receives: the state packed as the JAX side packs it
-    m = eng._m
-    qpos, ctrl = initial(m, batch)
+    qpos, ctrl = initial(eng._m, batch)
     packed = np.zeros((batch, eng._nin), np.float32)
     packed[:, slice(*eng._slices_in["qpos"])] = qpos
     packed[:, slice(*eng._slices_in["ctrl"])] = ctrl
     packed[:, slice(*eng._slices_in["mocap_pos"])] = np.ravel(model._mocap_pos0)
     packed[:, slice(*eng._slices_in["mocap_quat"])] = np.ravel(model._mocap_quat0)
-    device_sites = eng.device_sites
-    if device_sites is None:
-        device_sites = (device.platform if device is not None else jax.default_backend()) != "cpu"
-    dtype = np.dtype(model._dtype)
-    host = _best(lambda: eng._host(substeps, (), dtype, device_sites, packed), repeats)
+    with jax.default_device(device) if device is not None else contextlib.nullcontext():
+        device_sites = eng.sites_on_device()  # the path the jitted calls above took
+    host = functools.partial(eng._host, substeps, (), np.dtype(model._dtype), device_sites, packed)
+    t_host = _best(host, repeats)
     b = eng._get_batch(batch)
     ids = None if batch == b.nsim else np.arange(batch, dtype=np.int32)
-    kind = "rollout" if model.ngroups else "step"
+    kind = "rollout" if model.ngroups else "step"  # what _host calls
     if kind == "rollout":
-        run = lambda: b.rollout(substeps, record=("ncon", "qpos"), ids=ids)  # noqa: E731
+        pool = functools.partial(b.rollout, substeps, record=("ncon", "qpos"), ids=ids)
     else:
-        run = lambda: b.step(ids, nstep=substeps)  # noqa: E731
-    rollout = _best(run, repeats)
-    # _host without the physics: the pool's call answered from a cache (same outputs)
-    done = run()
+        pool = functools.partial(b.step, ids, nstep=substeps)
+    rollout = _best(pool, repeats)
+    # _host without the physics: the pool's call answered by its last result
+    done = pool()
     object.__setattr__(b, kind, lambda *a, **k: done)  # an instance attribute shadows the method
     try:
-        host_serial = _best(lambda: eng._host(substeps, (), dtype, device_sites, packed), repeats)
+        host_serial = _best(host, repeats)
     finally:
         object.__delattr__(b, kind)
-    real, cache = eng._host, {}
+    # the JAX side without _host: each kind of callback (the single-env reset, the batched
+    # step) answered by its first outputs
+    real, answers = eng._host, {}
 
-    def cached(*args):
-        key = (np.shape(args[4]), args[3])
-        if key not in cache:
-            cache[key] = real(*args)
-        return cache[key]
+    def cached(substeps, names, dtype, device_sites, packed, *params):
+        key = (substeps, names, device_sites, np.shape(packed))
+        if key not in answers:
+            answers[key] = real(substeps, names, dtype, device_sites, packed, *params)
+        return answers[key]
 
     eng._host = cached  # an instance attribute shadows the method
     try:
@@ -107,8 +113,9 @@ def split(model: physics.Model, batch: int, calls: int, substeps: int, repeats: 
         del eng._host
     serial = jax_side + host_serial
     return {"batch": batch, "threads": eng._nthread, "call_s": call, "jax_side_s": jax_side,
-            "host_s": host, "host_serial_s": host_serial, "rollout_s": rollout, "serial_s": serial,
-            "serial_us_per_env": 1e6 * serial / batch, "pool_share": rollout / call}
+            "host_s": t_host, "host_serial_s": host_serial, "rollout_s": rollout,
+            "serial_s": serial, "serial_us_per_env": 1e6 * serial / batch,
+            "pool_share": rollout / call}
 
 
 def main(argv=None) -> None:

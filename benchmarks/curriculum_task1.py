@@ -350,10 +350,12 @@ def main(argv=None) -> int:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
     from mjxassembly.curriculum import CurriculumConfig
 
-    most = None if args.no_curriculum else CurriculumConfig().window
-    if args.lr_window < 1 or (most is not None and args.lr_window > most):
-        p.error(f"--lr-window must be 1-{most or 'any'} episodes"
-                + (" (the curriculum's stage window)" if most else "") + f", got {args.lr_window}")
+    window = CurriculumConfig().window  # the stage window the LR rule reads with the curriculum
+    if args.no_curriculum and args.lr_window < 1:
+        p.error(f"--lr-window must be >= 1 episode, got {args.lr_window}")
+    if not args.no_curriculum and not 1 <= args.lr_window <= window:
+        p.error(f"--lr-window must be 1-{window} episodes (the curriculum's stage window), "
+                f"got {args.lr_window}")
     if args.no_curriculum and args.task != "task1":
         p.error("--no-curriculum is Task 1's baseline (one top task); use --task task1")
     out = Path(args.out)

@@ -658,6 +658,16 @@ class _CEngine:
         if self._nin != self._in_a + self._mocap[1] - self._mocap[0]:
             raise AssertionError("C engine: unexpected mjSTATE_INTEGRATION layout")
 
+    def sites_on_device(self) -> bool:
+        """Whether a call traced now takes the site poses from the body poses on the JAX side:
+        `device_sites`, or where it is None, whether JAX places new arrays (``jax.default_device``
+        or else the default backend) off the CPU."""
+        if self.device_sites is not None:
+            return bool(self.device_sites)
+        device = getattr(jax.config, "jax_default_device", None)  # a Device, a name, None
+        platform = getattr(device, "platform", device) or jax.default_backend()
+        return str(platform).lower() != "cpu"
+
     def _layout(self, device_sites: bool) -> dict:
         """``{field: (start, stop)}``: the columns of the packed ``small`` output row."""
         slices, at = {}, 0
@@ -671,11 +681,7 @@ class _CEngine:
         model, dt, g = self._model, self._model._dtype, self._model.ngroups
         packed = jnp.concatenate([jnp.ravel(getattr(state, f)).astype(dt) for f in self._IN])
         names = tuple(sorted(state.params))
-        device_sites, nsite = self.device_sites, model.nsite
-        if device_sites is None:
-            device = getattr(jax.config, "jax_default_device", None)  # a Device, a name, None
-            platform = getattr(device, "platform", device) or jax.default_backend()
-            device_sites = str(platform).lower() != "cpu"
+        device_sites, nsite = self.sites_on_device(), model.nsite
         layout = self._layout(device_sites)
         outs = (jax.ShapeDtypeStruct((max(hi for _, hi in layout.values()),), dt),)
         if not device_sites:
