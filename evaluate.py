@@ -7,6 +7,7 @@ and, for collisions, what touched what (UR5e-1 ``ur1`` / its ``cup`` against ``u
     python evaluate.py runs/task1-20261213-2210 --stage current   # the stage the run was in
     python evaluate.py RUN --stage 6 --step 300000 --stochastic --out eval.json
     python evaluate.py RUN --still-baseline    # which collisions would happen anyway?
+    python evaluate.py RUN --approach-speed-limit 0.025 --approach-angular-limit 0.2  # slowed near the hardware
 
 Every hardware the stage trains gets ``--episodes`` fresh episodes from that stage's
 sub-curricula (no replay of earlier stages), one per env, deterministic (tanh of the mean, as
@@ -32,6 +33,10 @@ from pathlib import Path
 from mjxassembly.runs import format_evaluation as format_result
 
 
+ENV_FLAGS = ("approach_speed_limit", "approach_angular_limit")
+"""`InstallationConfig` fields evaluate.py may set other than the run trained with."""
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -48,6 +53,13 @@ def _parser() -> argparse.ArgumentParser:
                    "or by device)")
     p.add_argument("--still-baseline", action="store_true",
                    help="also run the same starts with UR5e-1 held still (zero actions)")
+    p.add_argument("--approach-speed-limit", type=float, metavar="V",
+                   help="evaluate with UR5e-1's linear tool speed capped at V m/s near the "
+                        "hardware (InstallationConfig.approach_speed_limit; 0: off), whatever "
+                        "the run trained with")
+    p.add_argument("--approach-angular-limit", type=float, metavar="W",
+                   help="with --approach-speed-limit, also cap its angular tool speed at W rad/s "
+                        "there (InstallationConfig.approach_angular_limit)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="also write the result as JSON here")
     return p
@@ -62,12 +74,16 @@ def main(argv=None) -> int:
 
     try:
         run = runs.load_run(args.run_dir, args.step, engine=args.engine)
+        changes = {k: getattr(args, k) for k in ENV_FLAGS if getattr(args, k) is not None}
+        if changes:
+            run = runs.with_env_config(run, **changes)
         result = runs.evaluate(run, stage=args.stage, episodes=args.episodes,
                                num_envs=args.num_envs, deterministic=not args.stochastic,
                                seed=args.seed, still_baseline=args.still_baseline,
                                progress=lambda s: print(s, file=sys.stderr))
     except (CheckpointError, ValueError) as err:
         raise SystemExit(f"evaluate.py: {err}") from None
+    result.update(changes)  # what the evaluation changed of the run's env
     print(format_result(result))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2))

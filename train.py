@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 import signal
 import sys
 import threading
@@ -33,7 +34,7 @@ from mjxassembly import report, sharding
 from mjxassembly.sac import SACConfig, presets, train
 from mjxassembly.sac.train import SPLIT_FIELDS
 
-FORK_FLAGS = ("reward", "shaping_target", "singularity_penalty")
+FORK_FLAGS = ("reward", "shaping_target", "singularity_penalty", "approach_penalty")
 """Flags a ``--fork`` may change: the installation reward's, which leave the training state's
 structure (networks, buffer, env states) as it is."""
 
@@ -153,6 +154,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--singularity-penalty", type=float, default=0.0, metavar="W",
                    help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
                         "0: off; InstallationConfig.singularity_penalty)")
+    p.add_argument("--approach-penalty", type=float, default=0.0, metavar="W",
+                   help="per-step penalty weight for the tool approaching the hardware fast, "
+                        "against cup crashes (not the thesis; 0: off; "
+                        "InstallationConfig.approach_penalty)")
+    p.add_argument("--approach-speed-limit", type=float, default=0.0, metavar="V",
+                   help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's "
+                        "connectors (not the thesis; 0: off; InstallationConfig.approach_speed_limit)")
+    p.add_argument("--approach-angular-limit", type=float, default=0.0, metavar="W",
+                   help="with --approach-speed-limit, also cap the angular tool speed at W rad/s "
+                        "there (0: no cap; InstallationConfig.approach_angular_limit)")
     from mjxassembly.runs import add_ur1_setback_argument
 
     add_ur1_setback_argument(p)
@@ -346,7 +357,13 @@ class StopRequest:
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    p = _parser()
+    args = p.parse_args(argv)
+    for flag in ("approach_penalty", "approach_speed_limit", "approach_angular_limit"):
+        value = getattr(args, flag)
+        if not (value >= 0 and math.isfinite(value)):
+            # before a --fork copies anything (the env's own check comes later)
+            p.error(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax's per-save chatter
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"

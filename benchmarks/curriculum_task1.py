@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
@@ -142,6 +143,8 @@ def run(mode: str, args, t_script: float) -> dict:
         "mode": mode, "task": args.task, **sac_run.run_summary(rows, stopped, env, config, compile_s),
         "seed": args.seed, "hidden_sizes": list(config.hidden_sizes), "ur1_setback": args.ur1_setback,
         "lr_window": config.success_window,
+        "approach_penalty": args.approach_penalty, "approach_speed_limit": args.approach_speed_limit,
+        "approach_angular_limit": args.approach_angular_limit,
         "grad_updates_per_step": config.grad_updates_per_step,
         "env_steps_planned": config.num_timesteps,
         "eval_success_rate_latest": sac_run.last_value(rows, "eval/success_rate"),
@@ -332,6 +335,17 @@ def main(argv=None) -> int:
                    help="episodes whose success rate the LR rule compares with 0.75 and 0.95 "
                         "(SACConfig.success_window; default 100, the thesis's; with the "
                         "curriculum the last N of the current stage, N <= its 1,000-episode window)")
+    p.add_argument("--approach-penalty", type=float, default=0.0, metavar="W",
+                   help="per-step penalty weight for the tool approaching the hardware fast, "
+                        "against cup crashes (not the thesis; default 0: off; "
+                        "InstallationConfig.approach_penalty)")
+    p.add_argument("--approach-speed-limit", type=float, default=0.0, metavar="V",
+                   help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's "
+                        "connectors (not the thesis; default 0: off; "
+                        "InstallationConfig.approach_speed_limit)")
+    p.add_argument("--approach-angular-limit", type=float, default=0.0, metavar="W",
+                   help="with --approach-speed-limit, also cap the angular tool speed at W rad/s "
+                        "there (default 0: no cap; InstallationConfig.approach_angular_limit)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
@@ -348,6 +362,10 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.final_eval < 0:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
+    for flag in ("approach_penalty", "approach_speed_limit", "approach_angular_limit"):
+        value = getattr(args, flag)
+        if not (value >= 0 and math.isfinite(value)):
+            p.error(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
     from mjxassembly.curriculum import CurriculumConfig
 
     window = CurriculumConfig().window  # the stage window the LR rule reads with the curriculum

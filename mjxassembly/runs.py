@@ -91,6 +91,9 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None):
         frame=args.get("frame", "world"),
         shaping_target=args["shaping_target"],
         singularity_penalty=args.get("singularity_penalty", 0.0),
+        approach_penalty=args.get("approach_penalty", 0.0),
+        approach_speed_limit=args.get("approach_speed_limit", 0.0),
+        approach_angular_limit=args.get("approach_angular_limit", 0.0),
         ur1_setback=args.get("ur1_setback", 0.0),
     ))
 
@@ -197,6 +200,22 @@ POLICY_FILE = "policy.json"
 as it reads a run dir (``evaluate.py DIR`` works on either)."""
 
 
+def with_env_config(run: Run, **changes) -> Run:
+    """``run`` with its installation env rebuilt with these `InstallationConfig` fields changed
+    (e.g. ``approach_speed_limit``: evaluate a policy under another setting than it trained
+    with). Raises ValueError for a Pendulum run or an unknown or invalid field."""
+    import dataclasses as dc
+
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+
+    if not isinstance(run.env, InstallationEnv):
+        raise ValueError(f"{run.run_dir}: env settings apply to installation runs only")
+    unknown = set(changes) - {f.name for f in dc.fields(InstallationConfig)}
+    if unknown:
+        raise ValueError(f"not InstallationConfig fields: {sorted(unknown)}")
+    return dc.replace(run, env=InstallationEnv(dc.replace(run.env.config, **changes)))
+
+
 def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: str, step: int,
                 stage: int, insertions: list[int], actor_params,
                 extra: Mapping[str, Any] | None = None) -> Path:
@@ -287,14 +306,15 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         {"episodes", "invalid_starts", "success_rate", "success_ci95", "causes": {cause: share},
         "collisions": {"<group>-<group>": share of episodes that collided so}, "ik_failures":
         {"ur1" | "ur2": share of episodes that ended without IK for that arm}, "mean_length",
-        "mean_return", "collision_distance_mm", "by_start"}}}`` (Pendulum: ``"return"`` instead of
-        ``"hardware"``). ``invalid_starts``: resets that found no valid start in
+        "mean_return", "collision_distance_mm", "cup_crash_distance_mm", "by_start"}}}``
+        (Pendulum: ``"return"`` instead of ``"hardware"``). ``invalid_starts``: resets that found no valid start in
         ``reset_rounds x reset_candidates`` draws (left out of every other entry, whose
         ``episodes`` are the rest). ``success_ci95`` is the Wilson 95 % interval;
         ``collision_distance_mm`` the quartiles ``[25, 50, 75 %]`` of the tool's distance to
         the nearest connector in the step before each collision (None without collisions):
-        how close the collisions came to success (``"success_distance_mm"``); ``by_start`` the
-        success per target screw point (0-based, as observed) and by whether UR5e-2 moves
+        how close the collisions came to success (``"success_distance_mm"``), and
+        ``cup_crash_distance_mm`` the same for the episodes that ended in a cup crash;
+        ``by_start`` the success per target screw point (0-based, as observed) and by whether UR5e-2 moves
         (its scripted LIN longer than `UR2_MOVES_M`): ``{"target_screw" | "ur2_moves": {value:
         {"episodes", "success_rate"}}}``.
     """
@@ -348,6 +368,8 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
             "mean_return": float(res["return"].mean()),
             "collision_distance_mm": _quartiles_mm(
                 res["end_distance"][res["cause"] == FailureCause.COLLISION]),
+            "cup_crash_distance_mm": _quartiles_mm(
+                res["end_distance"][res["cause"] == FailureCause.CUP_CRASH]),
             "by_start": _by_start(res),
         }
         if still_baseline:
@@ -386,6 +408,9 @@ def format_evaluation(result: dict) -> str:
         if h.get("collision_distance_mm"):
             q = h["collision_distance_mm"]
             ends += f"; collisions at {q[0]:.0f}/{q[1]:.0f}/{q[2]:.0f} mm from a connector"
+        if h.get("cup_crash_distance_mm"):
+            q = h["cup_crash_distance_mm"]
+            ends += f"; cup crashes at {q[0]:.0f}/{q[1]:.0f}/{q[2]:.0f} mm"
         lines.append(f"{name:<12} {h['episodes']:>8} {h['success_rate']:>8.1%} "
                      f"{f'{lo:.2f}-{hi:.2f}':>13} {h['mean_length']:>7.1f}  {ends}")
         for what, label in (("target_screw", "target screw"), ("ur2_moves", "UR5e-2 moves")):
@@ -401,8 +426,9 @@ def format_evaluation(result: dict) -> str:
             lines.append(f"{'':<12} still UR5e-1 collides in {st['collision_rate']:.1%}{step}; "
                          f"policy success there {pct(st['success_if_hit'])}, "
                          f"elsewhere {pct(st['success_otherwise'])}")
-    if any(h.get("collision_distance_mm") for h in result["hardware"].values()):
-        lines.append("(collision distances: quartiles 25/50/75 % of the tool's distance to the "
+    if any(h.get("collision_distance_mm") or h.get("cup_crash_distance_mm")
+           for h in result["hardware"].values()):
+        lines.append("(collision and cup crash distances: quartiles 25/50/75 % of the tool's distance to the "
                      f"nearest connector in the step before; success is within "
                      f"{result['success_distance_mm']:.0f} mm)")
     return "\n".join(lines)

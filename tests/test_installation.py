@@ -518,11 +518,8 @@ def test_r3_running_reward_matches_the_formula(env, fns, variant):
         assert float(reward_nearest[b]) == pytest.approx(rt[np.argmin(dist)], abs=1e-4)
 
 
-def test_singularity_penalty_is_subtracted_from_the_reward(env, fns):
-    # InstallationConfig.singularity_penalty: w clip(1 - sigma_min / onset, 0, 1) off the reward,
-    # sigma_min of UR5e-1's Jacobian at its new servo target (with zero action the start's,
-    # computed here in numpy). The onset is raised to 1 m so the starts (sigma_min about
-    # 0.1-0.3) are inside it; at the default 0.06 they are not.
+def test_singularity_penalty_values_and_config_checks():
+    # InstallationConfig.singularity_penalty: w clip(1 - sigma_min / onset, 0, 1)
     assert task.singularity_penalty(0.03, 0.06, 1.0) == pytest.approx(0.5)
     assert task.singularity_penalty(0.07, 0.06, 1.0) == 0.0
     assert task.singularity_penalty(0.0, 0.06, 2.0) == pytest.approx(2.0)
@@ -532,17 +529,134 @@ def test_singularity_penalty_is_subtracted_from_the_reward(env, fns):
         InstallationConfig(ur1_setback=0.1, scene="scenes/installation.xml")
     with pytest.raises(ValueError, match="singularity_onset"):
         InstallationConfig(singularity_onset=0.005)
+
+
+def test_approach_penalty_values_and_config_checks():
+    # InstallationConfig.approach_penalty: w clip(1 - d / onset, 0, 1)
+    # clip((v - safe) / (crash - safe), 0, 1), here onset 0.05 m, safe 0.025 m/s, crash 0.05 m/s
+    pen = lambda d, v, w=2.0: float(task.approach_penalty(d, v, 0.05, 0.025, 0.05, w))  # noqa: E731
+    assert pen(0.025, 0.0375) == pytest.approx(2.0 * 0.5 * 0.5)  # midway in both
+    assert pen(0.01, 0.03) == pytest.approx(2.0 * 0.8 * 0.2)
+    assert pen(0.0, 0.05) == pytest.approx(2.0)  # at the connector at the crash speed
+    assert pen(0.0, 0.3) == pytest.approx(2.0)  # faster: no more than the weight
+    assert pen(0.025, 0.2) == pytest.approx(1.0)
+    assert pen(0.06, 0.2) == 0.0  # outside the onset
+    assert pen(0.05, 0.2) == 0.0  # at it
+    assert pen(0.01, 0.02) == 0.0  # below the safe speed
+    assert pen(0.01, 0.025) == 0.0  # at it
+    assert pen(0.025, 0.0375, 0.0) == 0.0
+    assert jax.jit(task.approach_penalty)(0.025, 0.0375, 0.05, 0.025, 0.05, 2.0) == pytest.approx(0.5)
+    defaults = InstallationConfig()
+    assert (defaults.approach_penalty, defaults.approach_onset, defaults.approach_safe_speed) == \
+        (0.0, 0.05, 0.025)
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="approach_penalty must be a number >= 0"):
+            InstallationConfig(approach_penalty=bad)
+    for bad in (0.0, -0.01, math.nan):
+        with pytest.raises(ValueError, match="approach_onset must be a positive number"):
+            InstallationConfig(approach_onset=bad)
+    for bad in (0.0, -0.01, 0.05, 0.06):  # 0.05: the default crash_speed itself
+        with pytest.raises(ValueError, match="approach_safe_speed must be > 0 and below crash_speed"):
+            InstallationConfig(approach_safe_speed=bad)
+    assert InstallationConfig(approach_safe_speed=0.06, crash_speed=0.1).approach_safe_speed == 0.06
+
+
+def test_singularity_and_approach_penalties_are_subtracted_from_the_reward(env, fns):
+    # Both penalties on in one env (one compile): the reward is the plain env's minus
+    # singularity_penalty(sigma_min) minus approach_penalty(d, v), computed here in numpy:
+    # sigma_min of UR5e-1's Jacobian at its new servo target, d the tool's distance to the
+    # nearest connector of the episode's hardware after the step, v the tool's speed over the
+    # step. The singularity onset is raised to 1 m so the starts (sigma_min about 0.1-0.3) are
+    # inside it (at the default 0.06 they are not); the default hinge-track start is 32 mm from
+    # a connector, inside the default approach onset (50 mm), and the first step of a full-speed
+    # action moves the tool at about 0.035 m/s (the servos lag the commanded 0.15), so the safe
+    # speed is lowered to 2 mm/s to put it inside the ramp. Zero action: v = 0, no approach term.
     reset, step = fns
+    safe = 0.002
     penalised = InstallationEnv(dataclasses.replace(env.config, singularity_penalty=2.0,
-                                                    singularity_onset=1.0))
+                                                    singularity_onset=1.0, approach_penalty=3.0,
+                                                    approach_safe_speed=safe))
+    cfg, geo = penalised.config, env._geo
+    pen_step = jax.jit(jax.vmap(penalised.step))
     state = reset(_keys(), _curricula(hinge_track={}))
-    zero = jnp.zeros((B, 6), jnp.float32)
-    plain, pen = step(state, zero), jax.jit(jax.vmap(penalised.step))(state, zero)
-    q = np.asarray(state.task.episode.q_cmd)
-    for b in range(B):
-        sigma = _sigma_min(env.chain1, q[b, :6])
-        assert 0.05 < sigma < 1.0
-        assert float(plain.reward[b] - pen.reward[b]) == pytest.approx(2.0 * (1 - sigma), abs=1e-4)
+    p0 = np.asarray(state.task.episode.tool_pos, np.float64)
+    hw = np.asarray(state.task.episode.hardware)
+    for action, moving in ((np.zeros(6), False), (np.array([0, 0, -1.0, 0, 0, 0]), True)):
+        actions = jnp.tile(jnp.asarray(action, jnp.float32), (B, 1))
+        plain, pen = step(state, actions), pen_step(state, actions)
+        assert np.all(np.asarray(plain.done) == 0) and np.all(np.asarray(pen.done) == 0)
+        q = np.asarray(plain.task.episode.q_cmd)  # the new servo targets (no reset: not done)
+        xpos = np.asarray(plain.data.site_xpos, np.float64)
+        for b in range(B):
+            sigma = _sigma_min(env.chain1, q[b, :6])
+            assert 0.05 < sigma < 1.0
+            d = np.min(np.linalg.norm(xpos[b, geo.connector_sites[hw[b]]] - xpos[b, geo.tool_site], axis=1))
+            v = np.linalg.norm(xpos[b, geo.tool_site] - p0[b]) / env.dt
+            ramp = (v - safe) / (cfg.crash_speed - safe)
+            if moving:  # inside both ramps, so a wrong slope or onset shows
+                assert 0.01 < d < cfg.approach_onset and 0.1 < ramp < 0.9, (d, v)
+            else:
+                assert v == 0.0
+            approach = 3.0 * np.clip(1 - d / cfg.approach_onset, 0, 1) * np.clip(ramp, 0, 1)
+            assert approach > 0.1 if moving else approach == 0.0
+            assert float(plain.reward[b] - pen.reward[b]) == pytest.approx(
+                2.0 * (1 - sigma) + approach, abs=1e-4)
+
+
+def test_limit_speed_scales_only_fast_velocities_inside_the_onset():
+    # InstallationConfig.approach_speed_limit: |v| = 5 capped to 1 inside the onset, direction kept
+    np.testing.assert_allclose(task.limit_speed(jnp.array([3.0, 4.0, 0.0]), 0.02, 0.05, 1.0),
+                               [0.6, 0.8, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(task.limit_speed(jnp.array([3.0, 4.0, 0.0]), 0.05, 0.05, 1.0),
+                               [3.0, 4.0, 0.0])  # at the onset: outside
+    np.testing.assert_allclose(task.limit_speed(jnp.array([0.3, 0.4, 0.0]), 0.0, 0.05, 1.0),
+                               [0.3, 0.4, 0.0])  # slower than the cap
+    assert np.all(np.isfinite(task.limit_speed(jnp.zeros(3), 0.0, 0.05, 1.0)))
+    assert InstallationConfig().approach_speed_limit == 0.0  # off: the thesis
+    assert InstallationConfig().approach_angular_limit == 0.0
+    for bad in (-0.01, math.nan):
+        with pytest.raises(ValueError, match="approach_speed_limit must be a number >= 0"):
+            InstallationConfig(approach_speed_limit=bad)
+        with pytest.raises(ValueError, match="approach_angular_limit must be a number >= 0"):
+            InstallationConfig(approach_angular_limit=bad)
+
+
+def test_approach_speed_limit_caps_the_commanded_tool_speed_near_the_hardware(env, fns):
+    # The hinge-track starts are about 32 mm from a connector: inside the default 50 mm onset,
+    # outside a 20 mm one. A full-speed action (0.15 m/s per axis, 0.26 m/s in all; 0.8 rad/s
+    # about y) is commanded at the caps inside the onset, as it is without them outside it; the
+    # commanded motion is read as fk(q_cmd) against fk(q) of UR5e-1 over one control step
+    # (velocity IK, Eq. 3-8): the displacement and the rotation angle.
+    reset, _ = fns
+    state = reset(_keys(), _curricula(hinge_track={}))
+    d = np.asarray(jax.vmap(env.connector_distance)(state))
+    assert np.all((0.02 < d) & (d < 0.05)), d
+    limit, angular_limit = 0.01, 0.05
+    action = jnp.tile(jnp.array([1.0, -1.0, -1.0, 0.0, 1.0, 0.0], jnp.float32), (B, 1))
+
+    def commanded(cfg_env):  # linear (m/s) and angular (rad/s) speed, linear direction
+        q_cmd = jax.jit(jax.vmap(cfg_env._controls))(state, action).q_cmd
+        q = state.task.episode.q_cmd
+        fk = jax.vmap(lambda q6: kinematics.fk(env.chain1, q6))
+        (p0, r0), (p1, r1) = fk(q[:, :6]), fk(q_cmd[:, :6])
+        delta = np.asarray(p1 - p0, np.float64)
+        cos_turn = (np.trace(np.einsum("bji,bjk->bik", np.asarray(r0), np.asarray(r1)), axis1=1, axis2=2) - 1) / 2
+        turn = np.arccos(np.clip(cos_turn, -1, 1)) / env.dt
+        return np.linalg.norm(delta, axis=1) / env.dt, turn, delta
+
+    free, free_turn, free_dir = commanded(env)
+    capped, capped_turn, capped_dir = commanded(InstallationEnv(dataclasses.replace(
+        env.config, approach_speed_limit=limit, approach_angular_limit=angular_limit)))
+    outside, outside_turn, _ = commanded(InstallationEnv(dataclasses.replace(
+        env.config, approach_speed_limit=limit, approach_angular_limit=angular_limit,
+        approach_onset=0.02)))
+    assert np.all(free > 0.2) and np.all(free_turn > 0.7), (free, free_turn)
+    np.testing.assert_allclose(capped, limit, rtol=0.05)
+    np.testing.assert_allclose(capped_turn, angular_limit, rtol=0.05)
+    cos = np.sum(free_dir * capped_dir, 1) / np.linalg.norm(free_dir, axis=1) / np.linalg.norm(capped_dir, axis=1)
+    assert np.all(cos > 0.99), cos  # the direction is kept
+    np.testing.assert_allclose(outside, free, rtol=1e-5)
+    np.testing.assert_allclose(outside_turn, free_turn, rtol=1e-5)
 
 
 def test_best_shaping_target_keeps_r3_rising_towards_the_connector(env, fns):

@@ -168,6 +168,35 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
         presets.sac_config(presets.INSTALLATION, "tpu", 4000)
 
 
+def test_train_cli_approach_flags_reach_the_env(tmp_path, capsys, monkeypatch):
+    # --approach-penalty W (InstallationConfig.approach_penalty): a reward flag a --fork may
+    # change; it and --approach-speed-limit V refuse a negative value before a fork copies
+    # anything; runs.installation_env hands both to the config, and an older run's args without
+    # them build both off.
+    from mjxassembly import runs
+    from mjxassembly.envs import installation
+
+    assert "approach_penalty" in train_script.FORK_FLAGS
+    assert vars(train_script._parser().parse_args([]))["approach_penalty"] == 0.0
+    given = train_script._given_flags(["--fork", "a", "--run-dir", "b", "--approach-penalty", "0.5"])
+    assert given - train_script._FORK_OWN == {"approach_penalty"}
+    for flag in ("--approach-penalty", "--approach-speed-limit"):  # the latter no fork flag
+        for bad in ("-1", "nan"):
+            with pytest.raises(SystemExit):
+                train_script.main(["--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "new"),
+                                   flag, bad])
+            assert f"{flag} must be >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()
+    monkeypatch.setattr(installation, "InstallationEnv", lambda config: config)  # no scene build
+    old = {"engine": "c", "connector_order": "shuffle", "shaping_target": "best"}
+    assert runs.installation_env(old).approach_penalty == 0.0
+    assert runs.installation_env(old).approach_speed_limit == 0.0
+    assert runs.installation_env({**old, "approach_penalty": 1.5}).approach_penalty == 1.5
+    assert runs.installation_env({**old, "approach_speed_limit": 0.04}).approach_speed_limit == 0.04
+    with pytest.raises(ValueError, match="approach_penalty must be a number >= 0"):
+        runs.installation_env({**old, "approach_penalty": -1.0})
+
+
 def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
     # train.py --fork SRC --fork-step S --run-dir NEW: NEW starts from SRC's checkpoint S. With
     # no flag changed, forking at 200 and training to 400 gives SRC's own 400-step actor
@@ -220,9 +249,9 @@ def test_train_cli_fork_continues_a_checkpoint_in_a_new_run_dir(tmp_path):
     src_record["args"] = {**src_record["args"], "env": "installation"}
     (inst / "config.json").write_text(json.dumps(src_record))
     given = train_script._given_flags(["--fork", "a", "--run-dir", "b", "--singularity-penalty", "0.5",
-                                       "--reward", "r2", "--steps", "10"])
-    assert given - train_script._FORK_OWN == {"singularity_penalty", "reward"}
-    changed = {"singularity_penalty": 0.5, "reward": "r2"}
+                                       "--reward", "r2", "--steps", "10", "--approach-penalty", "1"])
+    assert given - train_script._FORK_OWN == {"singularity_penalty", "reward", "approach_penalty"}
+    changed = {"singularity_penalty": 0.5, "reward": "r2", "approach_penalty": 1.0}
     assert train_script.fork_run(inst, tmp_path / "inst_fork", None, changed) == 400
     forked = json.loads((tmp_path / "inst_fork" / "config.json").read_text())
     assert forked["forked_from"] == {"run_dir": str(inst), "env_steps": 400, "changed": changed}

@@ -245,12 +245,29 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evalua
             assert sum(g["episodes"] * g["success_rate"] for g in groups.values()) == pytest.approx(
                 h["episodes"] * h["success_rate"])
         assert set(h["by_start"]["ur2_moves"]) <= {"yes", "no"}
+        # distance quartiles exactly where episodes ended so
+        assert (h["collision_distance_mm"] is None) == ("collision" not in h["causes"])
+        assert (h["cup_crash_distance_mm"] is None) == ("cup_crash" not in h["causes"])
     # same seed, same episodes; the still-arm replay leaves the policy's numbers alone
     again = runs.evaluate(run, "final", episodes=2, num_envs=2)
     assert again == {**result, "hardware": {name: {k: v for k, v in h.items() if k != "still_arm"}
                                             for name, h in result["hardware"].items()}}
     table = evaluate_script.format_result(result)
     assert "stage 11" in table and all(name in table for name in vectors)
+
+
+def test_with_env_config_rebuilds_only_the_env(task2_loaded, pendulum_run):
+    run = task2_loaded
+    slowed = runs.with_env_config(run, approach_speed_limit=0.03)
+    assert slowed.env.config == dataclasses.replace(run.env.config, approach_speed_limit=0.03)
+    assert run.env.config.approach_speed_limit == 0.0  # the run itself unchanged
+    assert slowed.actor_params is run.actor_params and slowed.stage == run.stage
+    with pytest.raises(ValueError, match="not InstallationConfig fields"):
+        runs.with_env_config(run, speed_limit=0.03)
+    with pytest.raises(ValueError, match="approach_speed_limit must be"):
+        runs.with_env_config(run, approach_speed_limit=-1.0)
+    with pytest.raises(ValueError, match="installation runs only"):
+        runs.with_env_config(runs.load_run(pendulum_run), approach_speed_limit=0.03)
 
 
 def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, final_evaluation):

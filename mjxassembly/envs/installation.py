@@ -163,6 +163,58 @@ class InstallationConfig:
     ``IKConfig.min_singular_value``, 0.01). Measured on Task 1's last stage with the scripted
     approach (RESULTS.md, eleventh session): starts at sigma_min 0.03-0.05 ended in ``NO_IK``
     in 4 of 12 episodes, at 0.05-0.1 in 5 of 49, at 0.1 and above in 3 of 96."""
+    approach_penalty: float = 0.0
+    """Weight ``w`` of a per-step penalty for approaching the hardware fast, subtracted from
+    the reward (not the thesis: 0, off, by default): ``w clip(1 - d / approach_onset, 0, 1)
+    clip((v - approach_safe_speed) / (crash_speed - approach_safe_speed), 0, 1)`` with ``d``
+    the tool's distance (m) to the nearest connector of the episode's hardware (Eq. 3-9's
+    ``min D_ec``, the one success is measured by) and ``v`` the tool speed over the control
+    step (m/s), the one a cup crash is judged by
+    (:func:`~mjxassembly.envs.installation_task.approach_penalty`). Why: the cup touching the
+    hardware faster than ``crash_speed`` ends the episode, and that terminal failure is the
+    only signal against it; in Task 2 seed 1's evaluation (RESULTS.md, "Twenty-fourth
+    session") 5.5-5.7 % of the operator's episodes ended in cup crashes, its main failure
+    (collisions with UR5e-2: 1.0 %). The penalty gives the critic a gradient on every fast
+    step near the hardware, before the touch. At ``w = 1`` it costs at most 1 a step (at the
+    connector, at ``crash_speed`` or faster), against R3's shaping of up to about 2 a step. The
+    noiseless :meth:`InstallationEnv.scripted_action` at its defaults (0.15 m/s x d / 50 mm
+    inside 50 mm, at least 0.0375 m/s) pays up to about 0.67 a step at ``w = 1``, at d = 17 mm
+    where its speed falls to ``crash_speed``. Not yet measured in training."""
+    approach_speed_limit: float = 0.0
+    """Cap (m/s) on UR5e-1's commanded linear tool speed while the tool is within
+    :attr:`approach_onset` of the nearest connector of the episode's hardware (at the start of
+    the control step); 0: off, the thesis (not in it). Inside the onset the twist's linear part
+    is scaled down to this norm when it is faster, its direction kept
+    (:func:`~mjxassembly.envs.installation_task.limit_speed`), as an industrial cell slows a
+    robot near contact; :attr:`approach_angular_limit` caps the angular part. Why: a cup crash
+    is the cup touching the hardware faster than ``crash_speed``. The caps act on every
+    caller's actions (policy, scripted exploration); ``evaluate.py --approach-speed-limit``
+    applies them to a run that trained without them. Measured so on Task 2 seed 1's kept actor
+    (RESULTS.md, Task 2, "Twenty-fifth session", 256 episodes each): the linear cap alone at
+    0.04 m/s took the operator's cup crashes from 5.9 to 1.6 % but the hinge track from 95.7 to
+    70.7 % (the cup swinging into the frame); with 0.3 rad/s on the angular part as well,
+    crashes 0.4 %, hinge track / operator / ramp 87.5 / 94.5 / 96.5 % (95.7 / 93.8 / 98.4 %
+    without caps), the loss mostly UR5e-2 reaching the slowed arm. Not yet trained with."""
+    approach_angular_limit: float = 0.0
+    """Cap (rad/s) on UR5e-1's commanded angular tool speed inside :attr:`approach_onset`, the
+    same way as :attr:`approach_speed_limit` (0: no cap; it acts only with that one on). Why:
+    the twist turns the tool about its own centre, yet with the linear cap alone at 0.025 m/s
+    the cup still hit the operator at 50-136 mm/s (median 77) while the policy turned it at
+    0.4-1.2 rad/s (median 0.9): 22 crashes in 256 operator episodes, 25 without caps; with 0.2
+    rad/s on the turn as well, 2 (RESULTS.md, Task 2, "Twenty-fifth session"). The servos' lag
+    behind the commanded joint motion is the likely cause: the wrist sits 0.1-0.2 m from the
+    cup, so a lagging turn moves the cup."""
+    approach_onset: float = 0.05
+    """Distance ``d`` (m) to the nearest connector inside which :attr:`approach_penalty`
+    starts, rising linearly to its full weight at the connector, and inside which
+    :attr:`approach_speed_limit` holds (it must be > 0). The default
+    is the 50 mm inside which :meth:`InstallationEnv.scripted_action` slows down: 3.3 times the
+    15 mm capture radius ``success_distance``, 31 steps at ``crash_speed``."""
+    approach_safe_speed: float = 0.025
+    """Tool speed (m/s) at and below which :attr:`approach_penalty` is 0 (it must be below
+    ``crash_speed``); the penalty rises linearly from here to its full weight at
+    ``crash_speed``. The default is half the crash speed: 0.8 mm per 32 ms step, so a policy
+    may still close the last 15 mm in about 19 steps without paying."""
     engine: str | None = None
     """Physics engine ``"mjx"`` or ``"c"``; None: MJX on a GPU, C otherwise."""
     window_mm: tuple[float, float] = (850.0, 600.0)
@@ -357,6 +409,26 @@ class InstallationConfig:
         if not (isinstance(self.singularity_onset, (int, float)) and self.singularity_onset > 0.01):
             raise ValueError("InstallationConfig.singularity_onset must be > 0.01 m (the step's "
                              f"singular-value threshold), got {self.singularity_onset!r}")
+        if not (isinstance(self.approach_penalty, (int, float))
+                and math.isfinite(self.approach_penalty) and self.approach_penalty >= 0):
+            raise ValueError("InstallationConfig.approach_penalty must be a number >= 0, "
+                             f"got {self.approach_penalty!r}")
+        if not (isinstance(self.approach_speed_limit, (int, float))
+                and math.isfinite(self.approach_speed_limit) and self.approach_speed_limit >= 0):
+            raise ValueError("InstallationConfig.approach_speed_limit must be a number >= 0 (m/s; "
+                             f"0: off), got {self.approach_speed_limit!r}")
+        if not (isinstance(self.approach_angular_limit, (int, float))
+                and math.isfinite(self.approach_angular_limit) and self.approach_angular_limit >= 0):
+            raise ValueError("InstallationConfig.approach_angular_limit must be a number >= 0 "
+                             f"(rad/s; 0: no cap), got {self.approach_angular_limit!r}")
+        if not (isinstance(self.approach_onset, (int, float)) and math.isfinite(self.approach_onset)
+                and self.approach_onset > 0):
+            raise ValueError("InstallationConfig.approach_onset must be a positive number (m), "
+                             f"got {self.approach_onset!r}")
+        if not (isinstance(self.approach_safe_speed, (int, float)) and math.isfinite(self.approach_safe_speed)
+                and 0 < self.approach_safe_speed < self.crash_speed):
+            raise ValueError("InstallationConfig.approach_safe_speed must be > 0 and below crash_speed "
+                             f"({self.crash_speed!r} m/s), got {self.approach_safe_speed!r}")
         if not self.ur2_standoff >= 0:
             raise ValueError(f"ur2_standoff must be >= 0, got {self.ur2_standoff!r}")
         from mjxassembly import scene
@@ -1368,6 +1440,10 @@ class InstallationEnv(Env):
                 sigma1 = jnp.linalg.svd(kinematics.jacobian(self.chain1, q1_new), compute_uv=False)
                 reward = reward - task.singularity_penalty(
                     sigma1[-1], cfg.singularity_onset, cfg.singularity_penalty)
+            if cfg.approach_penalty > 0:
+                reward = reward - task.approach_penalty(
+                    terms["min_distance"], speed, cfg.approach_onset, cfg.approach_safe_speed,
+                    cfg.crash_speed, cfg.approach_penalty)
             reward = jnp.where(diverged, 0.0, reward)
             ret = ep.ret + reward
 
@@ -1448,6 +1524,15 @@ class InstallationEnv(Env):
             if cfg.frame == "tool":  # tool axes -> world axes, about the tool centre either way
                 r_tool = state.data.site_xmat[geo.tool_site]
                 twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
+            if cfg.approach_speed_limit > 0:  # slow near the hardware (the field's docstring)
+                conn = jnp.asarray(geo.connector_sites)[ep.hardware]
+                d = jnp.min(jnp.linalg.norm(
+                    state.data.site_xpos[conn] - state.data.site_xpos[geo.tool_site], axis=1))
+                angular = twist1[3:]
+                if cfg.approach_angular_limit > 0:
+                    angular = task.limit_speed(angular, d, cfg.approach_onset, cfg.approach_angular_limit)
+                twist1 = jnp.concatenate([task.limit_speed(
+                    twist1[:3], d, cfg.approach_onset, cfg.approach_speed_limit), angular])
             q2 = ep.q_cmd[6:]
             # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
             step_n = ep.step + 1

@@ -589,6 +589,36 @@ def singularity_penalty(sigma_min, onset, weight):
     return weight * jnp.clip(1.0 - sigma_min / onset, 0.0, 1.0)
 
 
+def approach_penalty(distance, speed, onset, safe_speed, crash_speed, weight):
+    """``weight * clip(1 - distance / onset, 0, 1) * clip((speed - safe_speed) / (crash_speed -
+    safe_speed), 0, 1)`` (``InstallationConfig.approach_penalty``; not in the thesis): 0 farther
+    than ``onset`` from the nearest connector or at and below ``safe_speed``, ``weight`` at the
+    connector at ``crash_speed`` or faster, bilinear in between. ``distance`` (m): the tool to
+    the nearest connector of the episode's hardware; ``speed`` (m/s): the tool speed over the
+    control step, the one a cup crash compares with ``crash_speed``. Scalars; returns [].
+
+    Why: a cup crash (the cup touching the hardware faster than ``crash_speed``) is the
+    operator's main failure in Task 2 (5.7 % of its episodes, RESULTS.md "Twenty-fourth
+    session"), and its only signal is the terminal failure. This one comes on every fast step
+    near the hardware. Scale: at ``weight = 1`` at most 1 a step, against R3's shaping of up
+    to about 2 a step (r_t, Eq. 3-11) and the failure's ``ep_max`` (100) of discounted value;
+    0.5 at the connector at 0.0375 m/s with the defaults (onset 0.05 m, safe speed 0.025 m/s,
+    crash speed 0.05 m/s)."""
+    proximity = jnp.clip(1.0 - distance / onset, 0.0, 1.0)
+    excess = jnp.clip((speed - safe_speed) / (crash_speed - safe_speed), 0.0, 1.0)
+    return weight * proximity * excess
+
+
+def limit_speed(velocity, distance, onset, limit):
+    """``velocity`` [3] scaled down to norm ``limit`` where it is faster and ``distance <
+    onset``, else unchanged (``InstallationConfig.approach_speed_limit``; not in the thesis):
+    the direction is kept. ``distance`` and ``onset`` in m, ``limit`` in the units of
+    ``velocity``; returns [3]."""
+    speed = jnp.linalg.norm(velocity)
+    scale = jnp.minimum(1.0, limit / jnp.maximum(speed, 1e-12))
+    return velocity * jnp.where(distance < onset, scale, 1.0)
+
+
 # --------------------------------------------------------------------------------------------
 # Termination (Sec. 3.4.5)
 # --------------------------------------------------------------------------------------------
