@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from mjxassembly.runs import format_evaluation as format_result
+from mjxassembly.runs import non_negative
 
 
 ENV_FLAGS = ("approach_speed_limit", "approach_angular_limit")
@@ -53,13 +54,13 @@ def _parser() -> argparse.ArgumentParser:
                    "or by device)")
     p.add_argument("--still-baseline", action="store_true",
                    help="also run the same starts with UR5e-1 held still (zero actions)")
-    p.add_argument("--approach-speed-limit", type=float, metavar="V",
+    p.add_argument("--approach-speed-limit", type=non_negative, metavar="V",
                    help="evaluate with UR5e-1's linear tool speed capped at V m/s near the "
                         "hardware (InstallationConfig.approach_speed_limit; 0: off), whatever "
                         "the run trained with")
-    p.add_argument("--approach-angular-limit", type=float, metavar="W",
-                   help="with --approach-speed-limit, also cap its angular tool speed at W rad/s "
-                        "there (InstallationConfig.approach_angular_limit)")
+    p.add_argument("--approach-angular-limit", type=non_negative, metavar="W",
+                   help="evaluate with its angular tool speed capped at W rad/s there "
+                        "(InstallationConfig.approach_angular_limit; 0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="also write the result as JSON here")
     return p

@@ -21,7 +21,6 @@ import contextlib
 import dataclasses
 import json
 import logging
-import math
 import signal
 import sys
 import threading
@@ -101,6 +100,8 @@ def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> 
 
 
 def _parser() -> argparse.ArgumentParser:
+    from mjxassembly.runs import add_approach_arguments, add_ur1_setback_argument, non_negative
+
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -151,21 +152,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="connector the reward's shaping terms refer to: 'nearest' = Eq. 3-9 as "
                         "printed, 'best' (default) = the one with the best shaping term, "
                         "continuous in the state (see InstallationConfig.shaping_target)")
-    p.add_argument("--singularity-penalty", type=float, default=0.0, metavar="W",
+    p.add_argument("--singularity-penalty", type=non_negative, default=0.0, metavar="W",
                    help="per-step penalty weight for UR5e-1 near a singularity (not the thesis; "
                         "0: off; InstallationConfig.singularity_penalty)")
-    p.add_argument("--approach-penalty", type=float, default=0.0, metavar="W",
-                   help="per-step penalty weight for the tool approaching the hardware fast, "
-                        "against cup crashes (not the thesis; 0: off; "
-                        "InstallationConfig.approach_penalty)")
-    p.add_argument("--approach-speed-limit", type=float, default=0.0, metavar="V",
-                   help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's "
-                        "connectors (not the thesis; 0: off; InstallationConfig.approach_speed_limit)")
-    p.add_argument("--approach-angular-limit", type=float, default=0.0, metavar="W",
-                   help="with --approach-speed-limit, also cap the angular tool speed at W rad/s "
-                        "there (0: no cap; InstallationConfig.approach_angular_limit)")
-    from mjxassembly.runs import add_ur1_setback_argument
-
+    add_approach_arguments(p)
     add_ur1_setback_argument(p)
     p.add_argument("--network", choices=presets.NETWORKS, default="mlp",
                    help="'mlp' (default) = the thesis's 400 x 300 networks on the flat "
@@ -357,13 +347,7 @@ class StopRequest:
 
 
 def main(argv=None) -> int:
-    p = _parser()
-    args = p.parse_args(argv)
-    for flag in ("approach_penalty", "approach_speed_limit", "approach_angular_limit"):
-        value = getattr(args, flag)
-        if not (value >= 0 and math.isfinite(value)):
-            # before a --fork copies anything (the env's own check comes later)
-            p.error(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
+    args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax's per-save chatter
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -328,24 +327,14 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
-    from mjxassembly.runs import add_ur1_setback_argument
+    from mjxassembly.runs import add_approach_arguments, add_ur1_setback_argument
 
+    add_approach_arguments(p)
     add_ur1_setback_argument(p)
     p.add_argument("--lr-window", type=int, default=100, metavar="N",
                    help="episodes whose success rate the LR rule compares with 0.75 and 0.95 "
                         "(SACConfig.success_window; default 100, the thesis's; with the "
                         "curriculum the last N of the current stage, N <= its 1,000-episode window)")
-    p.add_argument("--approach-penalty", type=float, default=0.0, metavar="W",
-                   help="per-step penalty weight for the tool approaching the hardware fast, "
-                        "against cup crashes (not the thesis; default 0: off; "
-                        "InstallationConfig.approach_penalty)")
-    p.add_argument("--approach-speed-limit", type=float, default=0.0, metavar="V",
-                   help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's "
-                        "connectors (not the thesis; default 0: off; "
-                        "InstallationConfig.approach_speed_limit)")
-    p.add_argument("--approach-angular-limit", type=float, default=0.0, metavar="W",
-                   help="with --approach-speed-limit, also cap the angular tool speed at W rad/s "
-                        "there (default 0: no cap; InstallationConfig.approach_angular_limit)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
@@ -362,10 +351,6 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.final_eval < 0:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
-    for flag in ("approach_penalty", "approach_speed_limit", "approach_angular_limit"):
-        value = getattr(args, flag)
-        if not (value >= 0 and math.isfinite(value)):
-            p.error(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
     from mjxassembly.curriculum import CurriculumConfig
 
     window = CurriculumConfig().window  # the stage window the LR rule reads with the curriculum

@@ -76,6 +76,34 @@ def add_ur1_setback_argument(parser, note: str = "") -> None:
              + (f"; {note}" if note else ""))
 
 
+def non_negative(text: str) -> float:
+    """``argparse`` type of a finite float >= 0 (a penalty weight, a speed cap)."""
+    import argparse
+
+    value = float(text)
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def add_approach_arguments(parser) -> None:
+    """Add ``--approach-penalty W``, ``--approach-speed-limit V`` and ``--approach-angular-limit
+    W`` (`InstallationConfig.approach_penalty`, ``approach_speed_limit``,
+    ``approach_angular_limit``; default 0 = off, the thesis) to an ``argparse`` parser."""
+    parser.add_argument(
+        "--approach-penalty", type=non_negative, default=0.0, metavar="W",
+        help="per-step penalty weight for the tool approaching the hardware fast, against cup "
+             "crashes (not the thesis; default 0: off; InstallationConfig.approach_penalty)")
+    parser.add_argument(
+        "--approach-speed-limit", type=non_negative, default=0.0, metavar="V",
+        help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's connectors "
+             "(not the thesis; default 0: off; InstallationConfig.approach_speed_limit)")
+    parser.add_argument(
+        "--approach-angular-limit", type=non_negative, default=0.0, metavar="W",
+        help="cap UR5e-1's angular tool speed at W rad/s there (not the thesis; default 0: off; "
+             "InstallationConfig.approach_angular_limit)")
+
+
 def installation_env(args: Mapping[str, Any], engine: str | None = None):
     """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``
     under ``"args"``, older ones read by `upgrade_args`); ``engine`` overrides the run's (None:
@@ -204,16 +232,14 @@ def with_env_config(run: Run, **changes) -> Run:
     """``run`` with its installation env rebuilt with these `InstallationConfig` fields changed
     (e.g. ``approach_speed_limit``: evaluate a policy under another setting than it trained
     with). Raises ValueError for a Pendulum run or an unknown or invalid field."""
-    import dataclasses as dc
-
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
     if not isinstance(run.env, InstallationEnv):
         raise ValueError(f"{run.run_dir}: env settings apply to installation runs only")
-    unknown = set(changes) - {f.name for f in dc.fields(InstallationConfig)}
+    unknown = set(changes) - {f.name for f in dataclasses.fields(InstallationConfig)}
     if unknown:
         raise ValueError(f"not InstallationConfig fields: {sorted(unknown)}")
-    return dc.replace(run, env=InstallationEnv(dc.replace(run.env.config, **changes)))
+    return dataclasses.replace(run, env=InstallationEnv(dataclasses.replace(run.env.config, **changes)))
 
 
 def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: str, step: int,
@@ -307,15 +333,15 @@ def evaluate(run: Run, stage: str | int | None = "final", episodes: int = 256,
         "collisions": {"<group>-<group>": share of episodes that collided so}, "ik_failures":
         {"ur1" | "ur2": share of episodes that ended without IK for that arm}, "mean_length",
         "mean_return", "collision_distance_mm", "cup_crash_distance_mm", "by_start"}}}``
-        (Pendulum: ``"return"`` instead of ``"hardware"``). ``invalid_starts``: resets that found no valid start in
-        ``reset_rounds x reset_candidates`` draws (left out of every other entry, whose
-        ``episodes`` are the rest). ``success_ci95`` is the Wilson 95 % interval;
+        (Pendulum: ``"return"`` instead of ``"hardware"``). ``invalid_starts``: resets that
+        found no valid start in ``reset_rounds x reset_candidates`` draws (left out of every
+        other entry, whose ``episodes`` are the rest). ``success_ci95`` is the Wilson 95 % interval;
         ``collision_distance_mm`` the quartiles ``[25, 50, 75 %]`` of the tool's distance to
         the nearest connector in the step before each collision (None without collisions):
         how close the collisions came to success (``"success_distance_mm"``), and
         ``cup_crash_distance_mm`` the same for the episodes that ended in a cup crash;
-        ``by_start`` the success per target screw point (0-based, as observed) and by whether UR5e-2 moves
-        (its scripted LIN longer than `UR2_MOVES_M`): ``{"target_screw" | "ur2_moves": {value:
+        ``by_start`` the success per target screw point (0-based, as observed) and by whether
+        UR5e-2 moves (its scripted LIN longer than `UR2_MOVES_M`): ``{"target_screw" | "ur2_moves": {value:
         {"episodes", "success_rate"}}}``.
     """
     if episodes < 1 or num_envs < 1:

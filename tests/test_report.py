@@ -170,9 +170,9 @@ def test_train_cli_and_benchmarks_build_the_same_sac_config():
 
 def test_train_cli_approach_flags_reach_the_env(tmp_path, capsys, monkeypatch):
     # --approach-penalty W (InstallationConfig.approach_penalty): a reward flag a --fork may
-    # change; it and --approach-speed-limit V refuse a negative value before a fork copies
-    # anything; runs.installation_env hands both to the config, and an older run's args without
-    # them build both off.
+    # change; it, the speed caps and --singularity-penalty refuse a negative or NaN value at
+    # parsing, before a fork copies anything; runs.installation_env hands the approach settings
+    # to the config, and an older run's args without them build them off.
     from mjxassembly import runs
     from mjxassembly.envs import installation
 
@@ -180,12 +180,13 @@ def test_train_cli_approach_flags_reach_the_env(tmp_path, capsys, monkeypatch):
     assert vars(train_script._parser().parse_args([]))["approach_penalty"] == 0.0
     given = train_script._given_flags(["--fork", "a", "--run-dir", "b", "--approach-penalty", "0.5"])
     assert given - train_script._FORK_OWN == {"approach_penalty"}
-    for flag in ("--approach-penalty", "--approach-speed-limit"):  # the latter no fork flag
+    for flag in ("--approach-penalty", "--approach-speed-limit", "--approach-angular-limit",
+                 "--singularity-penalty"):
         for bad in ("-1", "nan"):
             with pytest.raises(SystemExit):
                 train_script.main(["--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "new"),
                                    flag, bad])
-            assert f"{flag} must be >= 0" in capsys.readouterr().err
+            assert f"argument {flag}: must be a finite number >= 0" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
     monkeypatch.setattr(installation, "InstallationEnv", lambda config: config)  # no scene build
     old = {"engine": "c", "connector_order": "shuffle", "shaping_target": "best"}
@@ -193,6 +194,7 @@ def test_train_cli_approach_flags_reach_the_env(tmp_path, capsys, monkeypatch):
     assert runs.installation_env(old).approach_speed_limit == 0.0
     assert runs.installation_env({**old, "approach_penalty": 1.5}).approach_penalty == 1.5
     assert runs.installation_env({**old, "approach_speed_limit": 0.04}).approach_speed_limit == 0.04
+    assert runs.installation_env({**old, "approach_angular_limit": 0.3}).approach_angular_limit == 0.3
     with pytest.raises(ValueError, match="approach_penalty must be a number >= 0"):
         runs.installation_env({**old, "approach_penalty": -1.0})
 

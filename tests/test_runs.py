@@ -268,6 +268,11 @@ def test_with_env_config_rebuilds_only_the_env(task2_loaded, pendulum_run):
         runs.with_env_config(run, approach_speed_limit=-1.0)
     with pytest.raises(ValueError, match="installation runs only"):
         runs.with_env_config(runs.load_run(pendulum_run), approach_speed_limit=0.03)
+    # evaluate.py's flags for it: parsed as caps >= 0, absent ones left as the run trained
+    args = evaluate_script._parser().parse_args(["d", "--approach-speed-limit", "0.04"])
+    assert (args.approach_speed_limit, args.approach_angular_limit) == (0.04, None)
+    with pytest.raises(SystemExit):
+        evaluate_script._parser().parse_args(["d", "--approach-angular-limit", "-0.3"])
 
 
 def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, final_evaluation):

@@ -197,7 +197,7 @@ class InstallationConfig:
     without caps), the loss mostly UR5e-2 reaching the slowed arm. Not yet trained with."""
     approach_angular_limit: float = 0.0
     """Cap (rad/s) on UR5e-1's commanded angular tool speed inside :attr:`approach_onset`, the
-    same way as :attr:`approach_speed_limit` (0: no cap; it acts only with that one on). Why:
+    same way as :attr:`approach_speed_limit` (0: no cap, the thesis; either cap works alone). Why:
     the twist turns the tool about its own centre, yet with the linear cap alone at 0.025 m/s
     the cup still hit the operator at 50-136 mm/s (median 77) while the policy turned it at
     0.4-1.2 rad/s (median 0.9): 22 crashes in 256 operator episodes, 25 without caps; with 0.2
@@ -377,7 +377,7 @@ class InstallationConfig:
                 raise ValueError(f"InstallationConfig.{name} must be an int >= 1, got {value!r}")
         for name in ("max_linear_speed", "max_angular_speed", "max_joint_speed", "success_distance",
                      "crash_speed", "ur2_speed", "ik_position_tolerance", "ik_rotation_tolerance",
-                     "relative_scale", "side_cup_margin", "start_singular_value"):
+                     "relative_scale", "side_cup_margin", "start_singular_value", "approach_onset"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"InstallationConfig.{name} must be a positive number, got {value!r}")
@@ -402,29 +402,14 @@ class InstallationConfig:
         if self.shaping_target not in SHAPING_TARGETS:
             raise ValueError(
                 f"shaping_target must be one of {SHAPING_TARGETS}, got {self.shaping_target!r}")
-        if not (isinstance(self.singularity_penalty, (int, float))
-                and math.isfinite(self.singularity_penalty) and self.singularity_penalty >= 0):
-            raise ValueError("InstallationConfig.singularity_penalty must be a number >= 0, "
-                             f"got {self.singularity_penalty!r}")
+        for name in ("singularity_penalty", "approach_penalty", "approach_speed_limit",
+                     "approach_angular_limit"):  # 0: off
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"InstallationConfig.{name} must be a number >= 0 (0: off), got {value!r}")
         if not (isinstance(self.singularity_onset, (int, float)) and self.singularity_onset > 0.01):
             raise ValueError("InstallationConfig.singularity_onset must be > 0.01 m (the step's "
                              f"singular-value threshold), got {self.singularity_onset!r}")
-        if not (isinstance(self.approach_penalty, (int, float))
-                and math.isfinite(self.approach_penalty) and self.approach_penalty >= 0):
-            raise ValueError("InstallationConfig.approach_penalty must be a number >= 0, "
-                             f"got {self.approach_penalty!r}")
-        if not (isinstance(self.approach_speed_limit, (int, float))
-                and math.isfinite(self.approach_speed_limit) and self.approach_speed_limit >= 0):
-            raise ValueError("InstallationConfig.approach_speed_limit must be a number >= 0 (m/s; "
-                             f"0: off), got {self.approach_speed_limit!r}")
-        if not (isinstance(self.approach_angular_limit, (int, float))
-                and math.isfinite(self.approach_angular_limit) and self.approach_angular_limit >= 0):
-            raise ValueError("InstallationConfig.approach_angular_limit must be a number >= 0 "
-                             f"(rad/s; 0: no cap), got {self.approach_angular_limit!r}")
-        if not (isinstance(self.approach_onset, (int, float)) and math.isfinite(self.approach_onset)
-                and self.approach_onset > 0):
-            raise ValueError("InstallationConfig.approach_onset must be a positive number (m), "
-                             f"got {self.approach_onset!r}")
         if not (isinstance(self.approach_safe_speed, (int, float)) and math.isfinite(self.approach_safe_speed)
                 and 0 < self.approach_safe_speed < self.crash_speed):
             raise ValueError("InstallationConfig.approach_safe_speed must be > 0 and below crash_speed "
@@ -1524,15 +1509,16 @@ class InstallationEnv(Env):
             if cfg.frame == "tool":  # tool axes -> world axes, about the tool centre either way
                 r_tool = state.data.site_xmat[geo.tool_site]
                 twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
-            if cfg.approach_speed_limit > 0:  # slow near the hardware (the field's docstring)
+            if cfg.approach_speed_limit > 0 or cfg.approach_angular_limit > 0:  # slow near the hardware
                 conn = jnp.asarray(geo.connector_sites)[ep.hardware]
                 d = jnp.min(jnp.linalg.norm(
                     state.data.site_xpos[conn] - state.data.site_xpos[geo.tool_site], axis=1))
-                angular = twist1[3:]
+                linear, angular = twist1[:3], twist1[3:]
+                if cfg.approach_speed_limit > 0:
+                    linear = task.limit_speed(linear, d, cfg.approach_onset, cfg.approach_speed_limit)
                 if cfg.approach_angular_limit > 0:
                     angular = task.limit_speed(angular, d, cfg.approach_onset, cfg.approach_angular_limit)
-                twist1 = jnp.concatenate([task.limit_speed(
-                    twist1[:3], d, cfg.approach_onset, cfg.approach_speed_limit), angular])
+                twist1 = jnp.concatenate([linear, angular])
             q2 = ep.q_cmd[6:]
             # UR5e-2: scripted LIN to the goal, tracked by the same IK (pose error over one step).
             step_n = ep.step + 1
