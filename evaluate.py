@@ -34,10 +34,6 @@ from mjxassembly.runs import format_evaluation as format_result
 from mjxassembly.runs import non_negative
 
 
-ENV_FLAGS = ("approach_speed_limit", "approach_angular_limit")
-"""`InstallationConfig` fields evaluate.py may set other than the run trained with."""
-
-
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -75,7 +71,7 @@ def main(argv=None) -> int:
 
     try:
         run = runs.load_run(args.run_dir, args.step, engine=args.engine)
-        changes = {k: getattr(args, k) for k in ENV_FLAGS if getattr(args, k) is not None}
+        changes = runs.env_changes(args)
         if changes:
             run = runs.with_env_config(run, **changes)
         result = runs.evaluate(run, stage=args.stage, episodes=args.episodes,

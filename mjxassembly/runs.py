@@ -228,6 +228,16 @@ POLICY_FILE = "policy.json"
 as it reads a run dir (``evaluate.py DIR`` works on either)."""
 
 
+EVAL_ENV_FIELDS = ("approach_speed_limit", "approach_angular_limit")
+"""`InstallationConfig` fields ``evaluate.py`` and ``benchmarks/crash_steps.py`` may set other
+than the run trained with (their ``--approach-*`` flags; None: the run's)."""
+
+
+def env_changes(args) -> dict[str, Any]:
+    """The `EVAL_ENV_FIELDS` an ``argparse`` namespace sets (not None), for `with_env_config`."""
+    return {k: getattr(args, k) for k in EVAL_ENV_FIELDS if getattr(args, k, None) is not None}
+
+
 def with_env_config(run: Run, **changes) -> Run:
     """``run`` with its installation env rebuilt with these `InstallationConfig` fields changed
     (e.g. ``approach_speed_limit``: evaluate a policy under another setting than it trained

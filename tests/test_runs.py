@@ -275,6 +275,33 @@ def test_with_env_config_rebuilds_only_the_env(task2_loaded, pendulum_run):
         evaluate_script._parser().parse_args(["d", "--approach-angular-limit", "-0.3"])
 
 
+def test_crash_steps_reads_each_cup_crash_of_the_same_episodes_evaluate_runs(task2_loaded):
+    # benchmarks/crash_steps.py replays the final stage's operator starts and reads the step of
+    # every cup crash. How its episodes end must be how runs.evaluate's do (runs._episode_fn,
+    # evaluate's cached compile for 2 envs: the same starts and deterministic actions), and each
+    # crash row's tool speed, recomputed there from a second physics step, must exceed
+    # crash_speed as the env's crash test requires.
+    from mjxassembly.envs.installation_task import FAILURE_NAMES
+
+    crash_script = load("benchmarks/crash_steps.py")
+    run, n, seed = task2_loaded, 2, 1
+    result = crash_script.crash_steps(run, "operator", n, seed)
+    fn = runs._episode_fn(run.env, run.sac, True, n, True)
+    out = fn(run.actor_params, jax.random.PRNGKey(seed), runs.stage_vectors(run, "final")["operator"],
+             jnp.asarray(False))
+    names = [FAILURE_NAMES.get(int(c), "success") for c in np.asarray(out["cause"])]
+    assert result["ends"] == {name: names.count(name) for name in set(names)}
+    rows = result["crashes"]
+    assert len(rows) == result["ends"].get("cup_crash", 0)
+    for r in rows:
+        assert r["speed"] > run.env.config.crash_speed and 1 <= r["step"] <= run.sac.episode_length
+        assert len(r["speeds_before"]) == min(crash_script.HISTORY, r["step"] - 1)
+    assert 0 <= result["into_face_faster"] <= len(rows)
+    with pytest.raises(ValueError, match="not trained in the final stage"):
+        crash_script.crash_steps(run, "window", 2)
+    assert "cup crashes in 2 episodes" in crash_script.format_crashes(result)
+
+
 def test_still_baseline_replays_the_same_starts_with_a_still_arm(task2_loaded, final_evaluation):
     run = task2_loaded
     vector = runs.stage_vectors(run, "final")["hinge_track"]

@@ -199,11 +199,11 @@ class InstallationConfig:
     """Cap (rad/s) on UR5e-1's commanded angular tool speed inside :attr:`approach_onset`, the
     same way as :attr:`approach_speed_limit` (0: no cap, the thesis; either cap works alone). Why:
     the twist turns the tool about its own centre, yet with the linear cap alone at 0.025 m/s
-    the cup still hit the operator at 50-136 mm/s (median 77) while the policy turned it at
-    0.4-1.2 rad/s (median 0.9): 22 crashes in 256 operator episodes, 25 without caps; with 0.2
-    rad/s on the turn as well, 2 (RESULTS.md, Task 2, "Twenty-fifth session"). The servos' lag
-    behind the commanded joint motion is the likely cause: the wrist sits 0.1-0.2 m from the
-    cup, so a lagging turn moves the cup."""
+    the cup still hit the operator at 56-91 mm/s while the policy turned it at 0.74-1.26
+    rad/s: 7 crashes in 256 operator episodes, 17 without caps; with 0.2 rad/s on the turn as
+    well, none (``benchmarks/crash_steps.py``; RESULTS.md, Task 2, "Twenty-fifth session").
+    The servos' lag behind the commanded joint motion is the likely cause: the wrist sits
+    0.1-0.2 m from the cup, so a lagging turn moves the cup."""
     approach_onset: float = 0.05
     """Distance ``d`` (m) to the nearest connector inside which :attr:`approach_penalty`
     starts, rising linearly to its full weight at the connector, and inside which
