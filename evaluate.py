@@ -30,8 +30,8 @@ import logging
 import sys
 from pathlib import Path
 
+from mjxassembly import runs
 from mjxassembly.runs import format_evaluation as format_result
-from mjxassembly.runs import non_negative
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,13 +50,7 @@ def _parser() -> argparse.ArgumentParser:
                    "or by device)")
     p.add_argument("--still-baseline", action="store_true",
                    help="also run the same starts with UR5e-1 held still (zero actions)")
-    p.add_argument("--approach-speed-limit", type=non_negative, metavar="V",
-                   help="evaluate with UR5e-1's linear tool speed capped at V m/s near the "
-                        "hardware (InstallationConfig.approach_speed_limit; 0: off), whatever "
-                        "the run trained with")
-    p.add_argument("--approach-angular-limit", type=non_negative, metavar="W",
-                   help="evaluate with its angular tool speed capped at W rad/s there "
-                        "(InstallationConfig.approach_angular_limit; 0: off)")
+    runs.add_approach_arguments(p, evaluation=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="also write the result as JSON here")
     return p
@@ -66,14 +60,11 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("absl").setLevel(logging.ERROR)  # Orbax's notes on partial reads
-    from mjxassembly import runs
     from mjxassembly.memory import CheckpointError
 
     try:
-        run = runs.load_run(args.run_dir, args.step, engine=args.engine)
         changes = runs.env_changes(args)
-        if changes:
-            run = runs.with_env_config(run, **changes)
+        run = runs.load_run(args.run_dir, args.step, engine=args.engine, env_changes=changes)
         result = runs.evaluate(run, stage=args.stage, episodes=args.episodes,
                                num_envs=args.num_envs, deterministic=not args.stochastic,
                                seed=args.seed, still_baseline=args.still_baseline,

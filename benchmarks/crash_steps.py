@@ -7,7 +7,8 @@ each one: the env step it came at, the tool's distance to the nearest connector,
 the speed's component along that connector's outward axis (negative: into the face), the
 speed the policy asked for (linear, m/s, and angular, rad/s, before any cap), and the tool's
 speeds over the five steps before. ``--approach-speed-limit`` / ``--approach-angular-limit``
-replay the same starts under the caps (`runs.with_env_config`), as `evaluate.py` does.
+replay the same starts under the caps (`runs.load_run`'s ``env_changes``), as `evaluate.py`
+does.
 
     python benchmarks/crash_steps.py runs/t2/curriculum_best_policy            # operator, 256 episodes
     python benchmarks/crash_steps.py DIR --approach-speed-limit 0.025 --approach-angular-limit 0.2
@@ -36,50 +37,50 @@ HISTORY = 5
 """Steps before the crash whose tool speeds are reported."""
 
 
-def _rollout_fn(run: runs.Run, episodes: int):
-    env, geo = run.env, run.env._geo
-    policy = runs._inference(run.sac, env)
-    cfg = env.config
+def _rollout_fn(run: runs.Run, episodes: int, action_fn):
+    env, geo, cfg = run.env, run.env._geo, run.env.config
+    if action_fn is None:  # the run's actor, deterministic
+        policy = runs._inference(run.sac, env)
+        action_fn = lambda params, state, key: policy(params, state.obs)  # noqa: E731
 
-    def one(state, action):
+    def one(params, state, key):
+        action = jnp.clip(action_fn(params, state, key), -1.0, 1.0)
         ep = state.task.episode
         ctl = env._controls(state, action)
         data, _ = env._step_physics(state.data, env._ctrl(ctl.q_cmd), ctl.draws)
-        p1 = data.site_xpos[geo.tool_site]
-        conn = jnp.asarray(geo.connector_sites)[ep.hardware]
-        dist = jnp.linalg.norm(data.site_xpos[conn] - p1, axis=1)
+        conn, dist = env.connector_distances(data, ep)
         m = jnp.argmin(dist)
         outward = data.site_xmat[conn[m]][:, 2]
-        displacement = p1 - ep.tool_pos
+        displacement = data.site_xpos[geo.tool_site] - ep.tool_pos
         nxt = env.step(state, action)
-        clipped = jnp.clip(action, -1.0, 1.0)
         return nxt, {
             "speed": jnp.linalg.norm(displacement) / env.dt,
             "normal_speed": displacement @ outward / env.dt,
-            "asked_speed": jnp.linalg.norm(clipped[:3]) * cfg.max_linear_speed,
-            "asked_turn": jnp.linalg.norm(clipped[3:]) * cfg.max_angular_speed,
+            "asked_speed": jnp.linalg.norm(action[:3]) * cfg.max_linear_speed,
+            "asked_turn": jnp.linalg.norm(action[3:]) * cfg.max_angular_speed,
             "distance": dist[m],
             "cause": nxt.metrics["failure_cause"],
             "done": nxt.done,
         }
 
     @jax.jit
-    def fn(actor_params, key, vector):
-        keys = jax.random.split(jax.random.split(key)[0], episodes)  # runs._episode_fn's starts
-        state = jax.vmap(env.reset)(keys, jnp.broadcast_to(vector, (episodes, vector.shape[-1])))
+    def fn(params, key, vector):
+        state, key_run = runs.round_starts(env, key, episodes, vector)  # evaluate's starts
 
-        def body(s, _):
-            s, out = jax.vmap(one)(s, policy(actor_params, s.obs, None))
-            return s, out
+        def body(s, k):
+            return jax.vmap(one, in_axes=(None, 0, 0))(params, s, jax.random.split(k, episodes))
 
-        return jax.lax.scan(body, state, None, length=run.sac.episode_length)[1]
+        return jax.lax.scan(body, state, jax.random.split(key_run, run.sac.episode_length))[1]
 
     return fn
 
 
 def crash_steps(run: runs.Run, hardware: str = "operator", episodes: int = 256,
-                seed: int = 5) -> dict:
+                seed: int = 5, action_fn=None) -> dict:
     """Every cup crash of ``episodes`` final-stage episodes of ``hardware`` (one per env).
+
+    ``action_fn(actor_params, state, key) -> [6]`` acts for one env (None: the run's actor,
+    deterministic; e.g. the env's ``scripted_action`` to look at the exploration's crashes).
 
     Returns ``{"hardware", "episodes", "ends": {"success" | cause name: episodes}, "crashes":
     [{"env", "step", "distance_mm", "speed", "normal_speed", "asked_speed", "asked_turn",
@@ -94,8 +95,8 @@ def crash_steps(run: runs.Run, hardware: str = "operator", episodes: int = 256,
     if hardware not in vectors:
         raise ValueError(f"hardware {hardware!r} is not trained in the final stage; "
                          f"choose from {sorted(vectors)}")
-    out = jax.device_get(_rollout_fn(run, episodes)(run.actor_params, jax.random.PRNGKey(seed),
-                                                    vectors[hardware]))
+    out = jax.device_get(_rollout_fn(run, episodes, action_fn)(
+        run.actor_params, jax.random.PRNGKey(seed), vectors[hardware]))
     done = np.asarray(out["done"]) > 0
     ended = done.any(axis=0)
     first = np.argmax(done, axis=0)
@@ -142,10 +143,7 @@ def main(argv=None) -> int:
     p.add_argument("--hardware", default="operator", help="hardware of the final stage (default operator)")
     p.add_argument("--episodes", type=int, default=256, help="episodes, one per env (default 256)")
     p.add_argument("--seed", type=int, default=5)
-    p.add_argument("--approach-speed-limit", type=runs.non_negative, metavar="V",
-                   help="replay with UR5e-1's linear tool speed capped at V m/s near the hardware")
-    p.add_argument("--approach-angular-limit", type=runs.non_negative, metavar="W",
-                   help="replay with its angular tool speed capped at W rad/s there")
+    runs.add_approach_arguments(p, evaluation=True)
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
     p.add_argument("--out", help="also write the result as JSON here")
     args = p.parse_args(argv)
@@ -154,10 +152,8 @@ def main(argv=None) -> int:
     from mjxassembly.memory import CheckpointError
 
     try:
-        run = runs.load_run(args.run_dir, engine=args.engine)
         changes = runs.env_changes(args)
-        if changes:
-            run = runs.with_env_config(run, **changes)
+        run = runs.load_run(args.run_dir, engine=args.engine, env_changes=changes)
         result = crash_steps(run, args.hardware, args.episodes, args.seed)
     except (CheckpointError, ValueError) as err:
         raise SystemExit(f"crash_steps.py: {err}") from None

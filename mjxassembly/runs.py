@@ -86,32 +86,43 @@ def non_negative(text: str) -> float:
     return value
 
 
-def add_approach_arguments(parser) -> None:
+def add_approach_arguments(parser, evaluation: bool = False) -> None:
     """Add ``--approach-penalty W``, ``--approach-speed-limit V`` and ``--approach-angular-limit
     W`` (`InstallationConfig.approach_penalty`, ``approach_speed_limit``,
-    ``approach_angular_limit``; default 0 = off, the thesis) to an ``argparse`` parser."""
+    ``approach_angular_limit``; default 0 = off, the thesis) to an ``argparse`` parser.
+    ``evaluation``: only the two caps, default None = as the run trained (`EVAL_ENV_FIELDS`,
+    for `load_run`'s ``env_changes``)."""
+    note = "default: as the run trained" if evaluation else "not the thesis; default 0: off"
+    default = None if evaluation else 0.0
+    if not evaluation:
+        parser.add_argument(
+            "--approach-penalty", type=non_negative, default=0.0, metavar="W",
+            help="per-step penalty weight for the tool approaching the hardware fast, against "
+                 f"cup crashes ({note}; InstallationConfig.approach_penalty)")
     parser.add_argument(
-        "--approach-penalty", type=non_negative, default=0.0, metavar="W",
-        help="per-step penalty weight for the tool approaching the hardware fast, against cup "
-             "crashes (not the thesis; default 0: off; InstallationConfig.approach_penalty)")
-    parser.add_argument(
-        "--approach-speed-limit", type=non_negative, default=0.0, metavar="V",
+        "--approach-speed-limit", type=non_negative, default=default, metavar="V",
         help="cap UR5e-1's linear tool speed at V m/s within 50 mm of the hardware's connectors "
-             "(not the thesis; default 0: off; InstallationConfig.approach_speed_limit)")
+             f"({note}; 0: off; InstallationConfig.approach_speed_limit)")
     parser.add_argument(
-        "--approach-angular-limit", type=non_negative, default=0.0, metavar="W",
-        help="cap UR5e-1's angular tool speed at W rad/s there (not the thesis; default 0: off; "
+        "--approach-angular-limit", type=non_negative, default=default, metavar="W",
+        help=f"cap UR5e-1's angular tool speed at W rad/s there ({note}; 0: off; "
              "InstallationConfig.approach_angular_limit)")
 
 
-def installation_env(args: Mapping[str, Any], engine: str | None = None):
+def installation_env(args: Mapping[str, Any], engine: str | None = None,
+                     changes: Mapping[str, Any] | None = None):
     """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``
     under ``"args"``, older ones read by `upgrade_args`); ``engine`` overrides the run's (None:
-    the run's, which None itself means by device)."""
+    the run's, which None itself means by device); ``changes``: `InstallationConfig` fields set
+    other than the flags say (e.g. ``approach_speed_limit``: a policy evaluated under another
+    setting than it trained with; ValueError for an unknown field)."""
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
 
+    unknown = set(changes or ()) - {f.name for f in dataclasses.fields(InstallationConfig)}
+    if unknown:
+        raise ValueError(f"not InstallationConfig fields: {sorted(unknown)}")
     args = upgrade_args(args)
-    return InstallationEnv(InstallationConfig(
+    config = InstallationConfig(
         engine=engine if engine is not None else args.get("engine"),
         reward=args.get("reward", "r3"),
         connector_order=args["connector_order"],
@@ -123,7 +134,8 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None):
         approach_speed_limit=args.get("approach_speed_limit", 0.0),
         approach_angular_limit=args.get("approach_angular_limit", 0.0),
         ur1_setback=args.get("ur1_setback", 0.0),
-    ))
+    )
+    return InstallationEnv(dataclasses.replace(config, **changes) if changes else config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,22 +187,27 @@ def _inference(sac, env) -> Policy:
     return make_inference_fn(sac, env.observation_size, env.action_size)
 
 
-def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = None) -> Run:
+def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = None,
+             env_changes: Mapping[str, Any] | None = None) -> Run:
     """Load the policy of a ``train.py`` run dir at checkpoint ``step`` (default: the newest),
     or of a policy dir (:func:`save_policy`; ``step`` must then be its own or None).
 
     ``engine``: physics engine of the rebuilt env (None: the run's setting, i.e. by device
-    unless the run forced one).
+    unless the run forced one). ``env_changes``: `InstallationConfig` fields the env is built
+    with other than the run trained with (`installation_env`'s ``changes``; installation runs
+    only).
 
     Raises:
         CheckpointError: not a run dir, no checkpoint, or no checkpoint at ``step``; the
             message names the run dir and the steps there are.
+        ValueError: ``env_changes`` that are not valid `InstallationConfig` fields or values,
+            or any for a Pendulum run.
     """
     from mjxassembly.memory import CheckpointError, SACCheckpointer
 
     run_dir = Path(run_dir)
     if (run_dir / POLICY_FILE).is_file():
-        return _load_policy(run_dir, step, engine)
+        return _load_policy(run_dir, step, engine, env_changes)
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
@@ -212,10 +229,12 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
     if not is_installation:
         from mjxassembly.envs.pendulum import PendulumEnv
 
+        if env_changes:
+            raise ValueError(f"{run_dir}: env settings apply to installation runs only")
         return Run(run_dir, int(step), record, sac, PendulumEnv(), restored["actor_params"])
     from mjxassembly import curriculum as cgrls
 
-    env = installation_env(args, engine)
+    env = installation_env(args, engine, env_changes)
     cstate = restored["extra"]["state"]
     curriculum = cgrls.with_insertions(cgrls.load(record.get("task", args.get("task", "task1"))),
                                        cstate["insertions"])
@@ -230,26 +249,12 @@ as it reads a run dir (``evaluate.py DIR`` works on either)."""
 
 EVAL_ENV_FIELDS = ("approach_speed_limit", "approach_angular_limit")
 """`InstallationConfig` fields ``evaluate.py`` and ``benchmarks/crash_steps.py`` may set other
-than the run trained with (their ``--approach-*`` flags; None: the run's)."""
+than the run trained with (``add_approach_arguments(parser, evaluation=True)``)."""
 
 
 def env_changes(args) -> dict[str, Any]:
-    """The `EVAL_ENV_FIELDS` an ``argparse`` namespace sets (not None), for `with_env_config`."""
+    """The `EVAL_ENV_FIELDS` an ``argparse`` namespace sets (not None), for `load_run`."""
     return {k: getattr(args, k) for k in EVAL_ENV_FIELDS if getattr(args, k, None) is not None}
-
-
-def with_env_config(run: Run, **changes) -> Run:
-    """``run`` with its installation env rebuilt with these `InstallationConfig` fields changed
-    (e.g. ``approach_speed_limit``: evaluate a policy under another setting than it trained
-    with). Raises ValueError for a Pendulum run or an unknown or invalid field."""
-    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
-
-    if not isinstance(run.env, InstallationEnv):
-        raise ValueError(f"{run.run_dir}: env settings apply to installation runs only")
-    unknown = set(changes) - {f.name for f in dataclasses.fields(InstallationConfig)}
-    if unknown:
-        raise ValueError(f"not InstallationConfig fields: {sorted(unknown)}")
-    return dataclasses.replace(run, env=InstallationEnv(dataclasses.replace(run.env.config, **changes)))
 
 
 def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: str, step: int,
@@ -273,7 +278,8 @@ def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: st
     return directory
 
 
-def _load_policy(directory: Path, step: int | None, engine: str | None) -> Run:
+def _load_policy(directory: Path, step: int | None, engine: str | None,
+                 env_changes: Mapping[str, Any] | None) -> Run:
     from flax import serialization
 
     from mjxassembly import curriculum as cgrls
@@ -285,7 +291,7 @@ def _load_policy(directory: Path, step: int | None, engine: str | None) -> Run:
     sac = _sac_config(record)
     params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
     curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
-    return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine),
+    return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine, env_changes),
                jax.tree.map(jnp.asarray, params), curriculum, int(record["stage"]))
 
 
@@ -496,6 +502,17 @@ def _quartiles_mm(distances: np.ndarray) -> list[float] | None:
     return [float(q) for q in np.percentile(distances * 1000.0, [25, 50, 75])]
 
 
+def round_starts(env, key: jax.Array, num_envs: int, vector: jax.Array | None = None):
+    """The first states of one evaluation round of ``num_envs`` envs (`evaluate`), drawn from
+    ``key`` alone (with the curriculum ``vector`` [144]; None: the env's default), and the key
+    left for the round's steps. Jit-safe; returns ``(state, key_run)``."""
+    key_reset, key_run = jax.random.split(key)
+    keys = jax.random.split(key_reset, num_envs)
+    if vector is None:
+        return jax.vmap(env.reset)(keys), key_run
+    return jax.vmap(env.reset)(keys, jnp.broadcast_to(vector, (num_envs, vector.shape[-1]))), key_run
+
+
 @functools.lru_cache(maxsize=8)
 def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
     """Jitted ``fn(actor_params, key, vector, still) -> outcome``: the first episode of
@@ -517,12 +534,7 @@ def _episode_fn(env, sac, has_cause: bool, num_envs: int, deterministic: bool):
 
     @jax.jit
     def fn(actor_params, key, vector, still):
-        key_reset, key_run = jax.random.split(key)
-        keys = jax.random.split(key_reset, num_envs)
-        if has_cause:
-            state = jax.vmap(env.reset)(keys, jnp.broadcast_to(vector, (num_envs, vector.shape[-1])))
-        else:
-            state = jax.vmap(env.reset)(keys)
+        state, key_run = round_starts(env, key, num_envs, vector if has_cause else None)
         zeros = jnp.zeros((num_envs,), jnp.float32)
         reset_failed = state.metrics.get("reset_failed", zeros) > 0  # no valid start drawn
         distance = jax.vmap(env.connector_distance) if has_cause else (lambda s: zeros)

@@ -256,18 +256,19 @@ def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evalua
     assert "stage 11" in table and all(name in table for name in vectors)
 
 
-def test_with_env_config_rebuilds_only_the_env(task2_loaded, pendulum_run):
-    run = task2_loaded
-    slowed = runs.with_env_config(run, approach_speed_limit=0.03)
-    assert slowed.env.config == dataclasses.replace(run.env.config, approach_speed_limit=0.03)
-    assert run.env.config.approach_speed_limit == 0.0  # the run itself unchanged
-    assert slowed.actor_params is run.actor_params and slowed.stage == run.stage
+def test_load_run_builds_the_env_with_changes(task2_run, task2_loaded, pendulum_run):
+    run = runs.load_run(task2_run[0], env_changes={"approach_speed_limit": 0.03})
+    assert run.env.config == dataclasses.replace(task2_loaded.env.config, approach_speed_limit=0.03)
+    assert task2_loaded.env.config.approach_speed_limit == 0.0  # as the run trained
+    assert run.step == task2_loaded.step and run.stage == task2_loaded.stage
+    for a, b in zip(jax.tree.leaves(run.actor_params), jax.tree.leaves(task2_loaded.actor_params)):
+        np.testing.assert_array_equal(a, b)
     with pytest.raises(ValueError, match="not InstallationConfig fields"):
-        runs.with_env_config(run, speed_limit=0.03)
+        runs.load_run(task2_run[0], env_changes={"speed_limit": 0.03})
     with pytest.raises(ValueError, match="approach_speed_limit must be"):
-        runs.with_env_config(run, approach_speed_limit=-1.0)
+        runs.load_run(task2_run[0], env_changes={"approach_speed_limit": -1.0})
     with pytest.raises(ValueError, match="installation runs only"):
-        runs.with_env_config(runs.load_run(pendulum_run), approach_speed_limit=0.03)
+        runs.load_run(pendulum_run, env_changes={"approach_speed_limit": 0.03})
     # evaluate.py's flags for it: parsed as caps >= 0, absent ones left as the run trained
     args = evaluate_script._parser().parse_args(["d", "--approach-speed-limit", "0.04"])
     assert (args.approach_speed_limit, args.approach_angular_limit) == (0.04, None)
@@ -275,30 +276,26 @@ def test_with_env_config_rebuilds_only_the_env(task2_loaded, pendulum_run):
         evaluate_script._parser().parse_args(["d", "--approach-angular-limit", "-0.3"])
 
 
-def test_crash_steps_reads_each_cup_crash_of_the_same_episodes_evaluate_runs(task2_loaded):
-    # benchmarks/crash_steps.py replays the final stage's operator starts and reads the step of
-    # every cup crash. How its episodes end must be how runs.evaluate's do (runs._episode_fn,
-    # evaluate's cached compile for 2 envs: the same starts and deterministic actions), and each
-    # crash row's tool speed, recomputed there from a second physics step, must exceed
-    # crash_speed as the env's crash test requires.
-    from mjxassembly.envs.installation_task import FAILURE_NAMES
-
+def test_crash_steps_reads_each_cup_crash(task2_run):
+    # benchmarks/crash_steps.py replays final-stage starts and reads the step of every cup
+    # crash. The env's scripted approach at 0.6 m/s (max_linear_speed; it slows to a quarter of
+    # that, 0.15 m/s, near the connector) drives the cup into the hinge track faster than
+    # crash_speed (0.05 m/s): each crash row's tool speed, recomputed there from a second physics
+    # step, must exceed it, as the env's crash test requires, and the rows are the crash ends.
     crash_script = load("benchmarks/crash_steps.py")
-    run, n, seed = task2_loaded, 2, 1
-    result = crash_script.crash_steps(run, "operator", n, seed)
-    fn = runs._episode_fn(run.env, run.sac, True, n, True)
-    out = fn(run.actor_params, jax.random.PRNGKey(seed), runs.stage_vectors(run, "final")["operator"],
-             jnp.asarray(False))
-    names = [FAILURE_NAMES.get(int(c), "success") for c in np.asarray(out["cause"])]
-    assert result["ends"] == {name: names.count(name) for name in set(names)}
+    fast = runs.load_run(task2_run[0], env_changes={"max_linear_speed": 0.6})
+    scripted = lambda params, state, key: fast.env.scripted_action(state, key, noise=0.0)  # noqa: E731
+    result = crash_script.crash_steps(fast, "hinge_track", 2, 0, action_fn=scripted)
     rows = result["crashes"]
-    assert len(rows) == result["ends"].get("cup_crash", 0)
+    assert len(rows) == result["ends"]["cup_crash"] >= 1, result["ends"]
+    assert sum(result["ends"].values()) == 2
     for r in rows:
-        assert r["speed"] > run.env.config.crash_speed and 1 <= r["step"] <= run.sac.episode_length
-        assert len(r["speeds_before"]) == min(crash_script.HISTORY, r["step"] - 1)
+        assert r["speed"] > fast.env.config.crash_speed and 1 <= r["step"] <= fast.sac.episode_length
+        assert r["distance_mm"] < 50 and len(r["speeds_before"]) == min(crash_script.HISTORY, r["step"] - 1)
+        assert r["asked_speed"] > 0.1  # the scripted approach's floor, 0.15 m/s, before noise
     assert 0 <= result["into_face_faster"] <= len(rows)
     with pytest.raises(ValueError, match="not trained in the final stage"):
-        crash_script.crash_steps(run, "window", 2)
+        crash_script.crash_steps(fast, "window", 2)
     assert "cup crashes in 2 episodes" in crash_script.format_crashes(result)
 
 

@@ -1294,7 +1294,7 @@ class InstallationEnv(Env):
         """[] m: distance of UR5e-1's tool centre to the nearest connector of the episode's
         hardware in ``state`` (the ``D_ec`` of Eq. 3-9; success below
         ``config.success_distance``). For analysis, e.g. how close a collision came to success."""
-        return self._reward_terms(state.data, state.task.episode)["min_distance"]
+        return jnp.min(self.connector_distances(state.data, state.task.episode)[1])
 
     # --- reset -----------------------------------------------------------------------------
 
@@ -1510,9 +1510,7 @@ class InstallationEnv(Env):
                 r_tool = state.data.site_xmat[geo.tool_site]
                 twist1 = jnp.concatenate([r_tool @ twist1[:3], r_tool @ twist1[3:]])
             if cfg.approach_speed_limit > 0 or cfg.approach_angular_limit > 0:  # slow near the hardware
-                conn = jnp.asarray(geo.connector_sites)[ep.hardware]
-                d = jnp.min(jnp.linalg.norm(
-                    state.data.site_xpos[conn] - state.data.site_xpos[geo.tool_site], axis=1))
+                d = jnp.min(self.connector_distances(state.data, ep)[1])
                 linear, angular = twist1[:3], twist1[3:]
                 if cfg.approach_speed_limit > 0:
                     linear = task.limit_speed(linear, d, cfg.approach_onset, cfg.approach_speed_limit)
@@ -1549,15 +1547,20 @@ class InstallationEnv(Env):
 
     # --- reward ----------------------------------------------------------------------------
 
+    def connector_distances(self, data: physics.PhysicsState, ep: Episode):
+        """``(sites [K], dist [K])``: the connector sites of the episode's hardware and their
+        distances (m) to UR5e-1's tool centre in ``data``."""
+        geo = self._geo
+        conn = jnp.asarray(geo.connector_sites)[ep.hardware]
+        return conn, jnp.linalg.norm(data.site_xpos[conn] - data.site_xpos[geo.tool_site], axis=1)
+
     def _shaping_connector(self, data, ep):
         """``(sites [K], dist [K], angle [K], m [])``: the episode's connector sites, their
         distances to the tool and axis angles, and the index of the one the shaping refers to
         (``config.shaping_target``)."""
         geo, cfg = self._geo, self.config
-        conn = jnp.asarray(geo.connector_sites)[ep.hardware]
-        p_tool = data.site_xpos[geo.tool_site]
+        conn, dist = self.connector_distances(data, ep)
         z_tool = data.site_xmat[geo.tool_site][:, 2]
-        dist = jnp.linalg.norm(data.site_xpos[conn] - p_tool, axis=1)
         z_conn = data.site_xmat[conn][:, :, 2]
         angle = jnp.arccos(jnp.clip(-z_conn @ z_tool, -1.0, 1.0))
         if cfg.shaping_target == "nearest":

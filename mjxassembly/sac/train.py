@@ -801,7 +801,6 @@ class Trainer:
             s.actor_params, s.critic_params, s.target_critic_params, actor_opt, critic_opt,
             s.alpha_opt_state, s.log_alpha,
         )
-        do_update = buffer.size >= jnp.maximum(c.learning_starts, 1)
 
         def updates(carry):
             # All G minibatches [G, B] in one gather (fewer, larger kernels than one per step),
@@ -820,6 +819,7 @@ class Trainer:
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
             return carry, zeros, jnp.ones((), bool)
 
+        do_update = buffer.size >= jnp.maximum(c.learning_starts, 1)
         carry, update_metrics, finite = jax.lax.cond(do_update, updates, no_updates, carry)
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
 
