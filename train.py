@@ -252,36 +252,15 @@ def _build_env(args, sac: SACConfig):
 
 
 def best_policy_keeper(directory: Path, hook, sac: SACConfig, args):
-    """``policy_params_fn`` for `mjxassembly.sac.train` that writes the best final-stage actor
-    so far (`mjxassembly.sac.BestPolicy` with `CurriculumHook.final_stage_score`) to
-    ``directory`` as a policy dir (`mjxassembly.runs.save_policy`, with its ``score``) each
-    time a chunk beats it. A resumed run starts from the score saved there, so the dir keeps
-    the best of the whole run. The score is the training episodes' success window: evaluate
-    the kept actor on fresh episodes (``evaluate.py``) before reporting it."""
-    import math
+    """``policy_params_fn`` that writes the best final-stage actor so far to ``directory``
+    (`mjxassembly.runs.best_policy_keeper` with `CurriculumHook.final_stage_score`, the worst
+    hardware's success window). A resumed run starts from the score saved there, so the dir
+    keeps the best of the whole run."""
+    from mjxassembly.runs import best_policy_keeper as keeper
 
-    from mjxassembly.runs import POLICY_FILE, save_policy
-    from mjxassembly.sac import BestPolicy
-
-    best = BestPolicy(hook.final_stage_score)
-    record = directory / POLICY_FILE
-    if record.is_file():
-        saved = json.loads(record.read_text())
-        best.value, best.step = float(saved.get("score", -math.inf)), int(saved["step"])
-
-    def keep(env_steps: int, metrics, actor_params) -> None:
-        before = best.step
-        best(env_steps, metrics, actor_params)
-        if best.step == before:
-            return
-        save_policy(directory, sac=sac, args=vars(args), task=args.task, step=best.step,
-                    stage=len(hook.curriculum.stages) - 1, insertions=hook.insertions,
-                    actor_params=best.params, extra={"score": best.value})
-        logging.getLogger(__name__).info(
-            "env step %d: best final-stage actor so far (worst hardware window %.3f) -> %s",
-            best.step, best.value, directory)
-
-    return keep
+    return keeper(directory, hook.final_stage_score, sac=sac, args=vars(args), task=args.task,
+                  where=lambda: (len(hook.curriculum.stages) - 1, hook.insertions),
+                  what="worst hardware window")
 
 
 def _default_devices(sac: SACConfig) -> int:

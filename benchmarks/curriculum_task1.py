@@ -30,7 +30,8 @@ time budget does not include it (about one compile of the episode program plus t
 
 ``--keep-best`` also keeps the actor of the chunk that scored best on the training episodes
 (`mjxassembly.sac.BestPolicy` with `CurriculumHook.final_stage_score`: at the final stage, the
-lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_policy/`` and,
+lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_policy/`` each
+time a chunk beats it (`mjxassembly.runs.best_policy_keeper`: a run killed later leaves it) and,
 with ``--final-eval``, evaluates it on the same fresh starts as the final actor. Task 2's
 stage-11 windows trade the hardware against each other by 0.05-0.10, so the last actor may be
 caught in one hardware's dip.
@@ -125,18 +126,22 @@ def run(mode: str, args, t_script: float) -> dict:
                                     set_curriculum=env.set_curriculum, causes=FAILURE_NAMES)
     else:
         hook = sac_run.fixed_hook(final_stage_vector(task))
-    best = None
-    if args.keep_best:
-        from mjxassembly.sac import BestPolicy
-
-        best = BestPolicy(hook.final_stage_score if mode == "curriculum"
-                          else last_100_score(config.success_window))
+    out = Path(args.out)
+    keep = best = None
+    if args.keep_best:  # written on each improvement: a run killed later still leaves it
+        if mode == "curriculum":
+            score, where = hook.final_stage_score, lambda: (len(hook.curriculum.stages) - 1,
+                                                            hook.insertions)
+        else:
+            score, where = last_100_score(config.success_window), lambda: (len(task.stages) - 1, [])
+        keep = runs.best_policy_keeper(out / f"{mode}_best_policy", score, sac=config,
+                                       args=vars(args), task=args.task, where=where, resume=False)
+        best = keep.best
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
-    out = Path(args.out)
     deadline = t_script + args.time_budget if args.time_budget else None
     rows, stopped, actor_params = sac_run.train_recorded(env, config, hook, key, out / f"{mode}.csv",
-                                                         deadline, policy_params_fn=best)
+                                                         deadline, policy_params_fn=keep)
     last = rows[-1] if rows else {}
     result = {
         "mode": mode, "task": args.task, **sac_run.run_summary(rows, stopped, env, config, compile_s),
@@ -191,9 +196,7 @@ def run(mode: str, args, t_script: float) -> dict:
             what = ("its worst hardware's stage window" if mode == "curriculum"
                     else "its last-100 success")
             print(f"best chunk: env step {best.step}, score {best.value:.3f} ({what})")
-            result["best_policy"]["policy_dir"] = str(runs.save_policy(
-                out / f"{mode}_best_policy", sac=config, args=vars(args), task=args.task,
-                step=best.step, stage=stage, insertions=insertions, actor_params=best.params))
+            result["best_policy"]["policy_dir"] = str(out / f"{mode}_best_policy")  # kept's
             if args.final_eval:  # the same fresh starts as the final actor's: a paired comparison
                 result["best_policy"]["final_eval"] = final_evaluation(
                     env, config, best.params, curriculum, best.step, out, args.final_eval)

@@ -278,6 +278,45 @@ def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: st
     return directory
 
 
+def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, float]], float | None],
+                       *, sac, args: Mapping[str, Any], task: str,
+                       where: Callable[[], tuple[int, list[int]]], resume: bool = True,
+                       what: str = "score"):
+    """A ``policy_params_fn`` for `mjxassembly.sac.train` that keeps the actor of the chunk
+    that scored best so far (`mjxassembly.sac.BestPolicy` with ``score``) and writes it to
+    ``directory`` as a policy dir (:func:`save_policy`, with its ``score``) each time a chunk
+    beats it, so a run killed later still leaves it. ``where()`` gives the curriculum stage
+    and stall insertions to record at that moment. ``resume``: start from the score a
+    previous run saved there (the dir then keeps the best of the whole run); otherwise an
+    old dir there is overwritten by the first qualifying chunk. The score comes from the
+    training episodes: evaluate the kept actor on fresh ones (``evaluate.py``) before
+    reporting it. The returned callable's ``best`` is the `BestPolicy`."""
+    import logging
+
+    from mjxassembly.sac import BestPolicy
+
+    directory = Path(directory)
+    best = BestPolicy(score)
+    record = directory / POLICY_FILE
+    if resume and record.is_file():
+        saved = json.loads(record.read_text())
+        best.value, best.step = float(saved.get("score", -math.inf)), int(saved["step"])
+
+    def keep(env_steps: int, metrics, actor_params) -> None:
+        before = best.step
+        best(env_steps, metrics, actor_params)
+        if best.step == before:
+            return
+        stage, insertions = where()
+        save_policy(directory, sac=sac, args=args, task=task, step=best.step, stage=stage,
+                    insertions=insertions, actor_params=best.params, extra={"score": best.value})
+        logging.getLogger(__name__).info("env step %d: best actor so far (%s %.3f) -> %s",
+                                         best.step, what, best.value, directory)
+
+    keep.best = best
+    return keep
+
+
 def _load_policy(directory: Path, step: int | None, engine: str | None,
                  env_changes: Mapping[str, Any] | None) -> Run:
     from flax import serialization

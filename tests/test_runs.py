@@ -208,6 +208,13 @@ def test_train_keep_best_writes_the_best_final_stage_actor(task2_loaded, tmp_pat
     assert json.loads((directory / "policy.json").read_text())["step"] == 400
     resumed(500, m, run.actor_params)  # 0.95 no longer does
     assert json.loads((directory / "policy.json").read_text())["step"] == 400
+    # curriculum_task1.py keeps no checkpoint: a new run there starts afresh (resume=False)
+    fresh = runs.best_policy_keeper(directory, hook.final_stage_score, sac=run.sac, args=vars(args),
+                                    task="task2", where=lambda: (final, []), resume=False)
+    fresh(600, m, run.actor_params)
+    record = json.loads((directory / "policy.json").read_text())
+    assert (record["step"], record["score"], record["insertions"]) == (600, 0.95, [])
+    assert fresh.best.step == 600
     with pytest.raises(SystemExit, match="--keep-best needs the installation env"):
         train_script.main(["--env", "pendulum", "--keep-best", "--run-dir", str(tmp_path / "p")])
 
