@@ -133,6 +133,9 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
+        batched_critics: run the twin critics' deeper layers as one batched matmul over both
+            critics (`TwinCritic`'s ``batched``) instead of one matmul per critic; the same
+            parameters, other float rounding.
     """
 
     num_envs: int = 1
@@ -166,6 +169,7 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
+    batched_critics: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -175,8 +179,9 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        if not isinstance(self.fused_optimizer, (bool, np.bool_)):
-            fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
+        for name in ("fused_optimizer", "batched_critics"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                fail(f"{name} must be a bool, got {getattr(self, name)!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "num_eval_envs",
@@ -251,6 +256,7 @@ def networks_for(config: SACConfig, observation_size: int, action_size: int) -> 
     return make_networks(
         observation_size, action_size, config.hidden_sizes, config.log_std_bounds,
         set_slice=config.set_slice, set_hidden_sizes=config.set_hidden_sizes,
+        batched_critics=config.batched_critics,
     )
 
 
@@ -809,11 +815,17 @@ class Trainer:
                 key_sample, key_steps = jax.random.split(key_update)
                 batches = self._sample(buffer, key_sample)
             keys = jax.random.split(key_steps, c.grad_updates_per_step)
-            carry, ms = jax.lax.scan(self._gradient_step, carry, (batches, keys))
-            finite = jnp.all(jnp.isfinite(ms["critic_loss"])) & jnp.all(
-                jnp.isfinite(ms["actor_loss"])
-            ) & jnp.all(jnp.isfinite(ms["alpha_loss"]))
-            return carry, jax.tree.map(jnp.mean, ms), finite
+
+            def step(inner, inputs):  # metrics summed in the carry: nothing stacked per step
+                carry, total = self._gradient_step(inner[0], inputs)
+                return (carry, jax.tree.map(jnp.add, inner[1], total)), None
+
+            zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
+            (carry, total), _ = jax.lax.scan(step, (carry, zeros), (batches, keys))
+            # a sum is non-finite where any of its terms is (or where it overflows float32)
+            finite = (jnp.isfinite(total["critic_loss"]) & jnp.isfinite(total["actor_loss"])
+                      & jnp.isfinite(total["alpha_loss"]))
+            return carry, {k: v / c.grad_updates_per_step for k, v in total.items()}, finite
 
         def no_updates(carry):
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
