@@ -100,7 +100,8 @@ def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> 
 
 
 def _parser() -> argparse.ArgumentParser:
-    from mjxassembly.runs import add_approach_arguments, add_ur1_setback_argument, non_negative
+    from mjxassembly.runs import (add_approach_arguments, add_keep_top_argument,
+                                  add_ur1_setback_argument, non_negative)
 
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -182,6 +183,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="installation: also keep the final-stage actor whose worst hardware's "
                         "success window was best so far in <run-dir>/best_policy/ (evaluate it "
                         "with python evaluate.py <run-dir>/best_policy)")
+    add_keep_top_argument(p, "<run-dir>/top_policies")
     p.add_argument("--devices", type=int,
                    help="devices to split envs, replay buffer and minibatches over (default: "
                         "the most of those JAX sees that split --num-envs, --batch-size and "
@@ -251,16 +253,17 @@ def _build_env(args, sac: SACConfig):
     return env, hook, desc
 
 
-def best_policy_keeper(directory: Path, hook, sac: SACConfig, args):
+def best_policy_keeper(directory: Path, hook, sac: SACConfig, args, top_dir: Path | None = None):
     """``policy_params_fn`` that writes the best final-stage actor so far to ``directory``
     (`mjxassembly.runs.best_policy_keeper` with `CurriculumHook.final_stage_score`, the worst
     hardware's success window). A resumed run starts from the score saved there, so the dir
-    keeps the best of the whole run."""
+    keeps the best of the whole run; with ``--keep-top K`` the K best in ``top_dir`` too."""
     from mjxassembly.runs import best_policy_keeper as keeper
 
     return keeper(directory, hook.final_stage_score, sac=sac, args=vars(args), task=args.task,
                   where=lambda: (len(hook.curriculum.stages) - 1, hook.insertions),
-                  what="worst hardware window")
+                  what="worst hardware window", top=getattr(args, "keep_top", 0),
+                  top_dir=top_dir)
 
 
 def _default_devices(sac: SACConfig) -> int:
@@ -370,8 +373,9 @@ def main(argv=None) -> int:
     if devices is None:
         devices = _default_devices(sac)
     env, hook, env_desc = _build_env(args, sac)
-    if args.keep_best and hook is None:
-        raise SystemExit("--keep-best needs the installation env (its curriculum's final stage)")
+    if (args.keep_best or args.keep_top) and hook is None:
+        raise SystemExit("--keep-best and --keep-top need the installation env (its curriculum's "
+                         "final stage)")
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {
         "args": vars(args),
@@ -399,7 +403,8 @@ def main(argv=None) -> int:
     tb = report.TensorBoardSink(run_dir / "tb", keep_until=keep_until)
     sinks = report.fan_out(report.CSVSink(csv_path, keep_until=keep_until), tb, bar)
     stop = StopRequest()
-    keep_best = best_policy_keeper(run_dir / "best_policy", hook, sac, args) if args.keep_best else None
+    keep_best = (best_policy_keeper(run_dir / "best_policy", hook, sac, args, run_dir / "top_policies")
+                 if args.keep_best or args.keep_top else None)
     try:
         with stop.installed():
             _, metrics = train(

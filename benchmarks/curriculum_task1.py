@@ -128,14 +128,15 @@ def run(mode: str, args, t_script: float) -> dict:
         hook = sac_run.fixed_hook(final_stage_vector(task))
     out = Path(args.out)
     keep = best = None
-    if args.keep_best:  # written on each improvement: a run killed later still leaves it
+    if args.keep_best or args.keep_top:  # written on each improvement: a run killed later leaves it
         if mode == "curriculum":
             score, where = hook.final_stage_score, lambda: (len(hook.curriculum.stages) - 1,
                                                             hook.insertions)
         else:
             score, where = last_100_score(config.success_window), lambda: (len(task.stages) - 1, [])
         keep = runs.best_policy_keeper(out / f"{mode}_best_policy", score, sac=config,
-                                       args=vars(args), task=args.task, where=where, resume=False)
+                                       args=vars(args), task=args.task, where=where, resume=False,
+                                       top=args.keep_top, top_dir=out / f"{mode}_top_policies")
         best = keep.best
     key = jax.random.PRNGKey(args.seed)
     compile_s = sac_run.precompile(env, config, hook, key)
@@ -200,6 +201,9 @@ def run(mode: str, args, t_script: float) -> dict:
             if args.final_eval:  # the same fresh starts as the final actor's: a paired comparison
                 result["best_policy"]["final_eval"] = final_evaluation(
                     env, config, best.params, curriculum, best.step, out, args.final_eval)
+    if args.keep_top:
+        result["top_policies"] = [{"step": step, "score": value, "policy_dir": str(
+            out / f"{mode}_top_policies" / f"step_{step}")} for value, step in keep.top]
     (out / f"{mode}.json").write_text(json.dumps(result, indent=2, default=float))
     return result
 
@@ -330,10 +334,12 @@ def main(argv=None) -> int:
                    help="wall seconds from the script's start (compile included) after which the "
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
-    from mjxassembly.runs import add_approach_arguments, add_ur1_setback_argument
+    from mjxassembly.runs import (add_approach_arguments, add_keep_top_argument,
+                                  add_ur1_setback_argument)
 
     add_approach_arguments(p)
     add_ur1_setback_argument(p)
+    add_keep_top_argument(p, "<out>/<mode>_top_policies")
     p.add_argument("--lr-window", type=int, default=100, metavar="N",
                    help="episodes whose success rate the LR rule compares with 0.75 and 0.95 "
                         "(SACConfig.success_window; default 100, the thesis's; with the "

@@ -86,6 +86,23 @@ def non_negative(text: str) -> float:
     return value
 
 
+def add_keep_top_argument(parser, directory: str) -> None:
+    """Add ``--keep-top K`` (`best_policy_keeper`'s ``top``; its dirs under ``directory``)."""
+    import argparse
+
+    def count(text: str) -> int:
+        value = int(text)
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+        return value
+
+    parser.add_argument("--keep-top", type=count, default=0, metavar="K",
+                        help="also keep the actors of the K chunks with the best final-stage "
+                             f"score, as policy dirs {directory}/step_<env step>/, to pick among "
+                             "on fresh episodes (benchmarks/select_policy.py; implies "
+                             "--keep-best); 0 (default): none")
+
+
 def add_approach_arguments(parser, evaluation: bool = False) -> None:
     """Add ``--approach-penalty W``, ``--approach-speed-limit V`` and ``--approach-angular-limit
     W`` (`InstallationConfig.approach_penalty`, ``approach_speed_limit``,
@@ -121,8 +138,17 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None,
     unknown = set(changes or ()) - {f.name for f in dataclasses.fields(InstallationConfig)}
     if unknown:
         raise ValueError(f"not InstallationConfig fields: {sorted(unknown)}")
+    config = installation_config(args, engine)
+    return InstallationEnv(dataclasses.replace(config, **changes) if changes else config)
+
+
+def installation_config(args: Mapping[str, Any], engine: str | None = None):
+    """The `InstallationConfig` a run's flags describe (`installation_env` without building
+    the env)."""
+    from mjxassembly.envs.installation import InstallationConfig
+
     args = upgrade_args(args)
-    config = InstallationConfig(
+    return InstallationConfig(
         engine=engine if engine is not None else args.get("engine"),
         reward=args.get("reward", "r3"),
         connector_order=args["connector_order"],
@@ -135,7 +161,6 @@ def installation_env(args: Mapping[str, Any], engine: str | None = None,
         approach_angular_limit=args.get("approach_angular_limit", 0.0),
         ur1_setback=args.get("ur1_setback", 0.0),
     )
-    return InstallationEnv(dataclasses.replace(config, **changes) if changes else config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -281,7 +306,7 @@ def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: st
 def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, float]], float | None],
                        *, sac, args: Mapping[str, Any], task: str,
                        where: Callable[[], tuple[int, list[int]]], resume: bool = True,
-                       what: str = "score"):
+                       what: str = "score", top: int = 0, top_dir: str | Path | None = None):
     """A ``policy_params_fn`` for `mjxassembly.sac.train` that keeps the actor of the chunk
     that scored best so far (`mjxassembly.sac.BestPolicy` with ``score``) and writes it to
     ``directory`` as a policy dir (:func:`save_policy`, with its ``score``) each time a chunk
@@ -290,19 +315,56 @@ def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, floa
     previous run saved there (the dir then keeps the best of the whole run); otherwise an
     old dir there is overwritten by the first qualifying chunk. The score comes from the
     training episodes: evaluate the kept actor on fresh ones (``evaluate.py``) before
-    reporting it. The returned callable's ``best`` is the `BestPolicy`."""
+    reporting it. The returned callable's ``best`` is the `BestPolicy`.
+
+    ``top`` > 0 also keeps the actors of the ``top`` best-scoring chunks, each as a policy dir
+    ``top_dir/step_<env step>`` (with its ``score``); a dir is removed when ``top`` better ones
+    exist (the lowest score goes first, the earliest among equal ones). The best of many
+    noisy training windows is biased upwards, and chunks of one run differ by more than their
+    windows' sampling noise: ``benchmarks/select_policy.py`` picks among them on fresh
+    episodes, and the pick is then measured on others."""
     import logging
+    import shutil
 
     from mjxassembly.sac import BestPolicy
 
+    if not isinstance(top, int) or isinstance(top, bool) or top < 0:
+        raise ValueError(f"top must be a non-negative int, got {top!r}")
+    if top and top_dir is None:
+        raise ValueError("top > 0 needs a top_dir")
     directory = Path(directory)
     best = BestPolicy(score)
     record = directory / POLICY_FILE
     if resume and record.is_file():
         saved = json.loads(record.read_text())
         best.value, best.step = float(saved.get("score", -math.inf)), int(saved["step"])
+    kept: list[tuple[float, int]] = []  # (score, env step) of the dirs in top_dir
+    if top:
+        top_dir = Path(top_dir)
+        if not resume:
+            shutil.rmtree(top_dir, ignore_errors=True)
+        for f in sorted(top_dir.glob(f"step_*/{POLICY_FILE}")):
+            saved = json.loads(f.read_text())
+            kept.append((float(saved.get("score", -math.inf)), int(saved["step"])))
+
+    def keep_top(env_steps: int, metrics, actor_params) -> None:
+        value = score(metrics)
+        if value is None or not math.isfinite(value):
+            return
+        if len(kept) >= top and not value > min(kept)[0]:
+            return
+        stage, insertions = where()
+        save_policy(top_dir / f"step_{int(env_steps)}", sac=sac, args=args, task=task,
+                    step=env_steps, stage=stage, insertions=insertions,
+                    actor_params=actor_params, extra={"score": float(value)})
+        kept.append((float(value), int(env_steps)))
+        kept.sort()
+        while len(kept) > top:
+            shutil.rmtree(top_dir / f"step_{kept.pop(0)[1]}", ignore_errors=True)
 
     def keep(env_steps: int, metrics, actor_params) -> None:
+        if top:
+            keep_top(env_steps, metrics, actor_params)
         before = best.step
         best(env_steps, metrics, actor_params)
         if best.step == before:
@@ -314,6 +376,7 @@ def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, floa
                                          best.step, what, best.value, directory)
 
     keep.best = best
+    keep.top = kept
     return keep
 
 
@@ -332,6 +395,38 @@ def _load_policy(directory: Path, step: int | None, engine: str | None,
     curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
     return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine, env_changes),
                jax.tree.map(jnp.asarray, params), curriculum, int(record["stage"]))
+
+
+def with_policy(run: Run, directory: str | Path) -> Run:
+    """``run`` with the actor of another policy dir of the same run (same env flags, SAC
+    config and curriculum task; e.g. one of `best_policy_keeper`'s ``top_dir``): its env and
+    so its compiled evaluation are reused, where `load_run` would build and compile anew.
+
+    Raises:
+        ValueError: ``directory`` holds no policy dir, or one of another run.
+    """
+    from flax import serialization
+
+    from mjxassembly import curriculum as cgrls
+
+    directory = Path(directory)
+    if not (directory / POLICY_FILE).is_file():
+        raise ValueError(f"{directory}: no {POLICY_FILE} there (not a policy dir)")
+    record = json.loads((directory / POLICY_FILE).read_text())
+    if run.curriculum is None:
+        raise ValueError(f"{run.run_dir}: not an installation run")
+    task_of = lambda r: r.get("task", r.get("args", {}).get("task"))  # noqa: E731 (train.py: in args)
+    same = {"task": task_of(record) == task_of(run.record),
+            "SAC config": _sac_config(record) == run.sac,
+            "env flags": installation_config(record["args"]) == installation_config(run.record["args"])}
+    if not all(same.values()):
+        raise ValueError(f"{directory}: another run than {run.run_dir} (its "
+                         f"{', '.join(k for k, v in same.items() if not v)} differ)")
+    params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
+    curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
+    return dataclasses.replace(run, run_dir=directory, step=int(record["step"]), record=record,
+                               actor_params=jax.tree.map(jnp.asarray, params),
+                               curriculum=curriculum, stage=int(record["stage"]))
 
 
 def resolve_stage(run: Run, stage: str | int | None) -> int:

@@ -16,6 +16,7 @@ from mjxassembly.sac import SACConfig, get_trainer, make_networks, presets
 
 evaluate_script = load("evaluate.py")
 train_script = load("train.py")
+select_script = load("benchmarks/select_policy.py")
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +216,24 @@ def test_train_keep_best_writes_the_best_final_stage_actor(task2_loaded, tmp_pat
     record = json.loads((directory / "policy.json").read_text())
     assert (record["step"], record["score"], record["insertions"]) == (600, 0.95, [])
     assert fresh.best.step == 600
-    with pytest.raises(SystemExit, match="--keep-best needs the installation env"):
+    # --keep-top 2: the two best chunks' actors in their own dirs, the worse one dropped
+    top_dir = tmp_path / "top_policies"
+    top = runs.best_policy_keeper(tmp_path / "b", hook.final_stage_score, sac=run.sac, args=vars(args),
+                                  task="task2", where=lambda: (final, [2]), resume=False, top=2,
+                                  top_dir=top_dir)
+    for step, rate in ((100, 0.97), (200, 0.99), (300, 0.98), (400, 0.90), (500, float("nan"))):
+        top(step, {**m, **{f"curriculum/success_rate/{hw}": rate
+                           for hw in ("hinge_track", "operator", "ramp")}}, run.actor_params)
+    assert sorted(d.name for d in top_dir.iterdir()) == ["step_200", "step_300"]
+    assert [(round(v, 2), k) for v, k in top.top] == [(0.98, 300), (0.99, 200)]
+    assert json.loads((top_dir / "step_300" / "policy.json").read_text())["score"] == pytest.approx(0.98)
+    resumed = runs.best_policy_keeper(tmp_path / "b", hook.final_stage_score, sac=run.sac, args=vars(args),
+                                      task="task2", where=lambda: (final, [2]), top=2, top_dir=top_dir)
+    assert sorted(resumed.top) == sorted(top.top)  # a resumed train.py run reads them back
+    with pytest.raises(ValueError, match="needs a top_dir"):
+        runs.best_policy_keeper(tmp_path / "b", hook.final_stage_score, sac=run.sac, args={},
+                                task="task2", where=lambda: (final, []), top=1)
+    with pytest.raises(SystemExit, match="--keep-best and --keep-top need the installation env"):
         train_script.main(["--env", "pendulum", "--keep-best", "--run-dir", str(tmp_path / "p")])
 
 
@@ -224,6 +242,35 @@ def final_evaluation(task2_loaded):
     """Two episodes per hardware of the final stage (one round of two envs), with the still-arm
     replay."""
     return runs.evaluate(task2_loaded, "final", episodes=2, num_envs=2, still_baseline=True)
+
+
+def test_select_policy_evaluates_each_kept_actor_on_the_same_starts(task2_loaded, final_evaluation,
+                                                                   tmp_path):
+    # benchmarks/select_policy.py over a --keep-top dir: the run's env and compiled evaluation
+    # reused (runs.with_policy); the run's own actor reproduces evaluate's rates on those starts
+    run = task2_loaded
+    top = tmp_path / "top"
+    still = jax.tree.map(jnp.zeros_like, run.actor_params)  # tanh(0): UR5e-1 never moves
+    for step, params in ((900, run.actor_params), (700, still)):
+        runs.save_policy(top / f"step_{step}", sac=run.sac, args=run.record["args"], task="task2",
+                         step=step, stage=11, insertions=[2], actor_params=params,
+                         extra={"score": step / 1000})
+    dirs = select_script.candidates([top])
+    assert [d.name for d in dirs] == ["step_700", "step_900"]  # by env step
+    result = select_script.select(dirs, episodes=2, num_envs=2, seed=0, base=run)
+    rows = result["candidates"]
+    assert [r["step"] for r in rows] == [700, 900] and rows[0]["score"] == 0.7
+    assert rows[1]["success"] == {hw: r["success_rate"] for hw, r in final_evaluation["hardware"].items()}
+    assert rows[0]["success"] == {"hinge_track": 0.0, "operator": 0.0, "ramp": 0.0}  # still: no success
+    assert result["pick"] == max((0, 1), key=lambda i: (rows[i]["worst"], rows[i]["mean"]))
+    assert "measure it on other starts" in select_script.format_selection(result)
+    other = dict(run.record["args"], approach_speed_limit=0.04)  # trained under a cap
+    runs.save_policy(tmp_path / "other", sac=run.sac, args=other, task="task2", step=1, stage=11,
+                     insertions=[2], actor_params=run.actor_params)
+    with pytest.raises(ValueError, match="another run .*env flags differ"):
+        runs.with_policy(run, tmp_path / "other")
+    with pytest.raises(ValueError, match="neither a policy dir nor a dir of them"):
+        select_script.candidates([tmp_path / "nothing"])
 
 
 def test_evaluate_reports_every_hardware_of_the_stage(task2_loaded, final_evaluation):
