@@ -34,7 +34,9 @@ lowest of the per-hardware success windows), writes it to ``<out>/<mode>_best_po
 time a chunk beats it (`mjxassembly.runs.best_policy_keeper`: a run killed later leaves it) and,
 with ``--final-eval``, evaluates it on the same fresh starts as the final actor. Task 2's
 stage-11 windows trade the hardware against each other by 0.05-0.10, so the last actor may be
-caught in one hardware's dip.
+caught in one hardware's dip. ``--keep-top K`` also keeps the K best chunks' actors in
+``<out>/<mode>_top_policies/step_<N>/`` (implies ``--keep-best``), for
+``benchmarks/select_policy.py`` to pick among on fresh episodes.
 
 ``--time-budget`` (s, counted from the start of the script, compile included) ends the run
 cleanly after the last chunk that fits and writes what exists. This script keeps no checkpoint

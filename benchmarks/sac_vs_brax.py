@@ -127,7 +127,7 @@ def _our_config(env, episode_length, args) -> SACConfig:
         num_eval_envs=args.eval_envs,
         obs_dtype=args.obs_dtype,
         seed=args.seed,
-        fused_optimizer=args.fused_optimizer, batched_critics=args.batched_critics,
+        fused_optimizer=args.fused_optimizer,
     )
 
 
@@ -236,9 +236,6 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
-    p.add_argument("--batched-critics", action="store_true",
-                   help="ours with SACConfig.batched_critics (the critics' deeper layers as one "
-                        "batched matmul)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--trace", metavar="DIR",

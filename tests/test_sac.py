@@ -161,17 +161,18 @@ def test_networks_shapes_bounds_and_twin_critics():
     q = nets.critic_apply(critic_params, obs[:, :5], jnp.zeros((7, 3)))
     assert q.shape == (7, 2)
     assert not np.allclose(q[:, 0], q[:, 1])  # independently initialised critics
-    # the batched form reads the same parameters and computes the same q, also over extra
-    # leading axes (the trainer's [G, B] minibatches); its input gradient too (the actor loss)
-    batched = make_networks(5, 3, hidden_sizes=(16, 8), batched_critics=True)
-    assert jax.tree.structure(batched.init(jax.random.PRNGKey(0))[1]) == jax.tree.structure(critic_params)
+    # each critic is its own MLP over (obs, action), also over extra leading axes (the
+    # trainer's [G, B] minibatches): numpy, critic by critic, from the stacked parameters
+    p = critic_params["params"]
     obs3, act3 = obs.reshape(7, 1, 5) * 1e-4, jax.random.normal(jax.random.PRNGKey(2), (7, 1, 3))
-    np.testing.assert_allclose(batched.critic_apply(critic_params, obs3, act3),
-                               nets.critic_apply(critic_params, obs3, act3), rtol=1e-5, atol=1e-6)
-    grad = [jax.grad(lambda a, n=n: jnp.sum(n.critic_apply(critic_params, obs3, a)))(act3)
-            for n in (nets, batched)]
-    np.testing.assert_allclose(grad[1], grad[0], rtol=1e-5, atol=1e-6)
-    assert np.abs(grad[0]).max() > 0
+    x = np.concatenate([np.asarray(obs3), np.asarray(act3)], axis=-1).astype(np.float64)
+    for j in range(2):
+        h = x
+        for i in range(3):
+            h = h @ np.asarray(p[f"kernel_{i}"][j], np.float64) + np.asarray(p[f"bias_{i}"][j])
+            h = np.maximum(h, 0.0) if i < 2 else h
+        np.testing.assert_allclose(nets.critic_apply(critic_params, obs3, act3)[..., j], h[..., 0],
+                                   rtol=1e-4, atol=1e-5)
 
 
 def test_set_encoder_ignores_the_order_of_the_set_rows_only():

@@ -132,45 +132,34 @@ class TwinCritic(nn.Module):
     """``num_critics`` independent soft Q-networks with stacked parameters.
 
     ``__call__(obs [..., O], action [..., A]) -> q [..., num_critics]``. Layer ``i`` holds
-    ``kernel_i [num_critics, in, out]`` and ``bias_i [num_critics, out]``. The critics share
-    their input, so the first layer of all of them runs as one matmul; deeper layers run one
-    matmul per critic, or with ``batched`` one batched matmul over the critics (``einsum``
-    over ``[num_critics, ..., width]`` activations: no slices of the kernels or activations,
-    fewer kernels on a GPU; the same parameters, so either form reads the other's).
+    ``kernel_i [num_critics, in, out]`` and ``bias_i [num_critics, out]``; each layer of all
+    critics runs as one batched matmul (``einsum`` over ``[num_critics, ..., width]``
+    activations; the first from the shared input). On an H100 that made the SAC epoch 1.25x
+    as fast as one matmul per critic after a fused first layer (benchmarks/RESULTS.md, "SAC vs
+    Brax SAC", twenty-sixth session): fewer, larger kernels, no slices of kernels or
+    activations. The parameters are the same as that form's, so older runs load unchanged.
     """
 
     hidden_sizes: Sequence[int]
     num_critics: int = 2
-    batched: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = jnp.concatenate([obs.astype(jnp.float32), action], axis=-1)
         k = self.num_critics
         kernel_init = nn.initializers.lecun_normal(batch_axis=(0,))
-        sizes = tuple(self.hidden_sizes) + (1,)
-        in_size = x.shape[-1]
-        hs: list[jax.Array] = []
-        h = x
-        for i, width in enumerate(sizes):
-            kernel = self.param(f"kernel_{i}", kernel_init, (k, in_size, width))
-            bias = self.param(f"bias_{i}", nn.initializers.zeros_init(), (k, width))
-            if self.batched:  # h: [..., in] for the first layer, then [k, ..., in]
-                spec = "...i,kio->k...o" if i == 0 else "k...i,kio->k...o"
-                h = jnp.einsum(spec, h, kernel) + bias.reshape((k,) + (1,) * (x.ndim - 1) + (width,))
-                if i < len(sizes) - 1:
-                    h = nn.relu(h)
-            elif i == 0:
-                fused = x @ jnp.moveaxis(kernel, 0, 1).reshape(in_size, k * width)
-                hs = list(jnp.split(fused + bias.reshape(-1), k, axis=-1))
-            else:
-                hs = [h @ kernel[j] + bias[j] for j, h in enumerate(hs)]
-            if i < len(sizes) - 1 and not self.batched:
-                hs = [nn.relu(a) for a in hs]
+        layers, in_size = [], x.shape[-1]
+        for i, width in enumerate(tuple(self.hidden_sizes) + (1,)):
+            layers.append((self.param(f"kernel_{i}", kernel_init, (k, in_size, width)),
+                           self.param(f"bias_{i}", nn.initializers.zeros_init(), (k, width))))
             in_size = width
-        if self.batched:
-            return jnp.moveaxis(h[..., 0], 0, -1)
-        return jnp.concatenate(hs, axis=-1)
+        h = x  # then [k, ..., width]
+        for i, (kernel, bias) in enumerate(layers):
+            if i:
+                h = nn.relu(h)
+            spec = "...i,kio->k...o" if i == 0 else "k...i,kio->k...o"
+            h = jnp.einsum(spec, h, kernel) + jnp.expand_dims(bias, tuple(range(1, x.ndim)))
+        return jnp.moveaxis(h[..., 0], 0, -1)
 
 
 class _SetCritic(nn.Module):
@@ -288,15 +277,13 @@ def make_networks(
     num_critics: int = 2,
     set_slice: Sequence[int] = (),
     set_hidden_sizes: Sequence[int] = (64, 64),
-    batched_critics: bool = False,
 ) -> SACNetworks:
     """Actor and twin critics with the same hidden layers (thesis Sec. 3.5.2: 400 x 300).
 
     ``set_slice`` ``(start, count, width)``: the observation entries ``start`` to
     ``start + count * width`` are ``count`` unordered rows, and actor and critics each read the
     observation through a `SetEncoder` (per-row layers ``set_hidden_sizes``); ``()`` (default)
-    feeds the flat observation to the MLPs, as the thesis. ``batched_critics``: `TwinCritic`'s
-    batched form (the flat observation only).
+    feeds the flat observation to the MLPs, as the thesis.
     """
     if observation_size <= 0 or action_size <= 0:
         raise ValueError(
@@ -310,7 +297,7 @@ def make_networks(
     if set_slice and (not set_hidden or any(h <= 0 for h in set_hidden)):
         raise ValueError(f"set_hidden_sizes must be positive ints, got {set_hidden_sizes}")
     critic = (SetTwinCritic(hidden, num_critics, set_slice, set_hidden) if set_slice
-              else TwinCritic(hidden, num_critics, batched=bool(batched_critics)))
+              else TwinCritic(hidden, num_critics))
     return SACNetworks(
         actor=Actor(action_size, hidden, float(lo), float(hi), set_slice, set_hidden),
         critic=critic,

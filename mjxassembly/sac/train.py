@@ -133,9 +133,6 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
-        batched_critics: run the twin critics' deeper layers as one batched matmul over both
-            critics (`TwinCritic`'s ``batched``) instead of one matmul per critic; the same
-            parameters, other float rounding.
     """
 
     num_envs: int = 1
@@ -169,7 +166,6 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
-    batched_critics: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -179,9 +175,8 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        for name in ("fused_optimizer", "batched_critics"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                fail(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.fused_optimizer, (bool, np.bool_)):
+            fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "num_eval_envs",
@@ -256,7 +251,6 @@ def networks_for(config: SACConfig, observation_size: int, action_size: int) -> 
     return make_networks(
         observation_size, action_size, config.hidden_sizes, config.log_std_bounds,
         set_slice=config.set_slice, set_hidden_sizes=config.set_hidden_sizes,
-        batched_critics=config.batched_critics,
     )
 
 
