@@ -25,10 +25,8 @@ arm, the policy had to dodge; where it does not, the policy's collisions are its
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
-from pathlib import Path
 
 from mjxassembly import runs
 from mjxassembly.runs import format_evaluation as format_result
@@ -60,22 +58,15 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("absl").setLevel(logging.ERROR)  # Orbax's notes on partial reads
-    from mjxassembly.memory import CheckpointError
 
-    try:
-        changes = runs.env_changes(args)
+    def compute(changes):
         run = runs.load_run(args.run_dir, args.step, engine=args.engine, env_changes=changes)
-        result = runs.evaluate(run, stage=args.stage, episodes=args.episodes,
-                               num_envs=args.num_envs, deterministic=not args.stochastic,
-                               seed=args.seed, still_baseline=args.still_baseline,
-                               progress=lambda s: print(s, file=sys.stderr))
-    except (CheckpointError, ValueError) as err:
-        raise SystemExit(f"evaluate.py: {err}") from None
-    result.update(changes)  # what the evaluation changed of the run's env
-    print(format_result(result))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+        return runs.evaluate(run, stage=args.stage, episodes=args.episodes,
+                             num_envs=args.num_envs, deterministic=not args.stochastic,
+                             seed=args.seed, still_baseline=args.still_baseline,
+                             progress=lambda s: print(s, file=sys.stderr))
+
+    return runs.script_result("evaluate.py", args, compute, format_result)
 
 
 if __name__ == "__main__":

@@ -262,7 +262,7 @@ def best_policy_keeper(directory: Path, hook, sac: SACConfig, args, top_dir: Pat
 
     return keeper(directory, hook.final_stage_score, sac=sac, args=vars(args), task=args.task,
                   where=lambda: (len(hook.curriculum.stages) - 1, hook.insertions),
-                  what="worst hardware window", top=getattr(args, "keep_top", 0),
+                  what="worst hardware window", top=args.keep_top,
                   top_dir=top_dir)
 
 

@@ -23,9 +23,7 @@ diagnostic, not a throughput measurement.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -149,19 +147,13 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
-    from mjxassembly.memory import CheckpointError
 
-    try:
-        changes = runs.env_changes(args)
+    def compute(changes):
         run = runs.load_run(args.run_dir, engine=args.engine, env_changes=changes)
-        result = crash_steps(run, args.hardware, args.episodes, args.seed)
-    except (CheckpointError, ValueError) as err:
-        raise SystemExit(f"crash_steps.py: {err}") from None
-    result.update(changes, run_dir=str(args.run_dir), step=run.step, seed=args.seed)
-    print(format_crashes(result))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+        return dict(crash_steps(run, args.hardware, args.episodes, args.seed),
+                    run_dir=str(args.run_dir), step=run.step, seed=args.seed)
+
+    return runs.script_result("crash_steps.py", args, compute, format_crashes)
 
 
 if __name__ == "__main__":

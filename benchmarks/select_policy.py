@@ -106,19 +106,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="also write the result as JSON here")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    from mjxassembly.memory import CheckpointError
 
-    try:
-        changes = runs.env_changes(args)
-        result = select(candidates(args.dirs), args.episodes, args.seed, args.num_envs,
-                        args.engine, changes, progress=lambda s: print(s, file=sys.stderr))
-    except (CheckpointError, ValueError) as err:
-        raise SystemExit(f"select_policy.py: {err}") from None
-    result.update(changes)
-    print(format_selection(result))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2))
-    return 0
+    def compute(changes):
+        return select(candidates(args.dirs), args.episodes, args.seed, args.num_envs,
+                      args.engine, changes, progress=lambda s: print(s, file=sys.stderr))
+
+    return runs.script_result("select_policy.py", args, compute, format_selection)
 
 
 if __name__ == "__main__":

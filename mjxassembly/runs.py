@@ -303,6 +303,27 @@ def save_policy(directory: str | Path, *, sac, args: Mapping[str, Any], task: st
     return directory
 
 
+def script_result(name: str, args, compute: Callable[[dict], dict],
+                  describe: Callable[[dict], str]) -> int:
+    """The shared end of the evaluation scripts (``evaluate.py``, ``benchmarks/crash_steps.py``,
+    ``benchmarks/select_policy.py``): ``compute(env_changes(args))`` into a result dict, a
+    `CheckpointError` or ValueError as a one-line exit naming the script, the env changes
+    recorded in the result, ``describe(result)`` printed and the result written as JSON to
+    ``args.out`` if given. Returns the exit status."""
+    from mjxassembly.memory import CheckpointError
+
+    try:
+        changes = env_changes(args)
+        result = compute(changes)
+    except (CheckpointError, ValueError) as err:
+        raise SystemExit(f"{name}: {err}") from None
+    result.update(changes)  # what the evaluation changed of the run's env
+    print(describe(result))
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=2))
+    return 0
+
+
 def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, float]], float | None],
                        *, sac, args: Mapping[str, Any], task: str,
                        where: Callable[[], tuple[int, list[int]]], resume: bool = True,
@@ -380,21 +401,28 @@ def best_policy_keeper(directory: str | Path, score: Callable[[Mapping[str, floa
     return keep
 
 
-def _load_policy(directory: Path, step: int | None, engine: str | None,
-                 env_changes: Mapping[str, Any] | None) -> Run:
+def _read_policy(directory: Path):
+    """``(record, actor_params, curriculum)`` of a policy dir (:func:`save_policy`)."""
     from flax import serialization
 
     from mjxassembly import curriculum as cgrls
-    from mjxassembly.memory import CheckpointError
 
     record = json.loads((directory / POLICY_FILE).read_text())
-    if step is not None and step != record["step"]:
-        raise CheckpointError(f"policy dir {directory} holds env step {record['step']} only, not {step}")
-    sac = _sac_config(record)
     params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
     curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
-    return Run(directory, int(record["step"]), record, sac, installation_env(record["args"], engine, env_changes),
-               jax.tree.map(jnp.asarray, params), curriculum, int(record["stage"]))
+    return record, jax.tree.map(jnp.asarray, params), curriculum
+
+
+def _load_policy(directory: Path, step: int | None, engine: str | None,
+                 env_changes: Mapping[str, Any] | None) -> Run:
+    from mjxassembly.memory import CheckpointError
+
+    record, params, curriculum = _read_policy(directory)
+    if step is not None and step != record["step"]:
+        raise CheckpointError(f"policy dir {directory} holds env step {record['step']} only, not {step}")
+    return Run(directory, int(record["step"]), record, _sac_config(record),
+               installation_env(record["args"], engine, env_changes), params, curriculum,
+               int(record["stage"]))
 
 
 def with_policy(run: Run, directory: str | Path) -> Run:
@@ -405,14 +433,10 @@ def with_policy(run: Run, directory: str | Path) -> Run:
     Raises:
         ValueError: ``directory`` holds no policy dir, or one of another run.
     """
-    from flax import serialization
-
-    from mjxassembly import curriculum as cgrls
-
     directory = Path(directory)
     if not (directory / POLICY_FILE).is_file():
         raise ValueError(f"{directory}: no {POLICY_FILE} there (not a policy dir)")
-    record = json.loads((directory / POLICY_FILE).read_text())
+    record, params, curriculum = _read_policy(directory)
     if run.curriculum is None:
         raise ValueError(f"{run.run_dir}: not an installation run")
     task_of = lambda r: r.get("task", r.get("args", {}).get("task"))  # noqa: E731 (train.py: in args)
@@ -422,11 +446,8 @@ def with_policy(run: Run, directory: str | Path) -> Run:
     if not all(same.values()):
         raise ValueError(f"{directory}: another run than {run.run_dir} (its "
                          f"{', '.join(k for k, v in same.items() if not v)} differ)")
-    params = serialization.msgpack_restore((directory / "actor.msgpack").read_bytes())
-    curriculum = cgrls.with_insertions(cgrls.load(record["task"]), record["insertions"])
     return dataclasses.replace(run, run_dir=directory, step=int(record["step"]), record=record,
-                               actor_params=jax.tree.map(jnp.asarray, params),
-                               curriculum=curriculum, stage=int(record["stage"]))
+                               actor_params=params, curriculum=curriculum, stage=int(record["stage"]))
 
 
 def resolve_stage(run: Run, stage: str | int | None) -> int:

@@ -113,6 +113,26 @@ def test_load_run_names_what_is_missing(pendulum_run, tmp_path):
         evaluate_script.main([str(tmp_path)])
 
 
+def test_script_result_records_the_env_changes_and_names_the_script(tmp_path, capsys):
+    # the shared end of evaluate.py, crash_steps.py and select_policy.py
+    import argparse
+
+    out = tmp_path / "r.json"
+    args = argparse.Namespace(approach_speed_limit=0.04, approach_angular_limit=None, out=str(out))
+    seen = []
+    assert runs.script_result("x.py", args, lambda changes: seen.append(changes) or {"a": 1},
+                              lambda r: f"table {sorted(r)}") == 0
+    assert seen == [{"approach_speed_limit": 0.04}]
+    assert capsys.readouterr().out == "table ['a', 'approach_speed_limit']\n"
+    assert json.loads(out.read_text()) == {"a": 1, "approach_speed_limit": 0.04}
+
+    def fails(changes):
+        raise ValueError("bad stage")
+
+    with pytest.raises(SystemExit, match="^x.py: bad stage$"):
+        runs.script_result("x.py", args, fails, str)
+
+
 @pytest.fixture(scope="module")
 def task2_run(tmp_path_factory):
     """A Task 2 run dir as train.py writes it, with a random actor and the curriculum in stage
