@@ -258,6 +258,9 @@ def main(argv=None):
             traced = args.trace and repeat == 0
             with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
                 runs[side].append(run(env, episode_length, args))
+            r = runs[side][-1]  # progress, so a run cut short still tells what it measured
+            print(f"[{side} run {repeat + 1}/{args.repeats}] {r['steps_per_second']:.0f} env steps/s, "
+                  f"final eval {r['final_eval_return']:.1f}", file=sys.stderr, flush=True)
     print(f"{args.env}, {args.steps} env steps, {args.num_envs} envs, "
           f"{args.grad_updates} grad steps/epoch, {args.repeats} repeats, {results['device']}")
     print(f"{'':6} {'steps/s best':>12} {'median':>8} {'CPU s/1k':>9} {'final eval':>11}  "
