@@ -257,7 +257,12 @@ def test_set_encoder_learns_reach_with_shuffled_goal_rows(multi_goal_reach):
     small: the set encoder gets >= 90 % in 12,000 steps. At 8,000 steps it measured 0.97 for
     seeds 0-2 on an Intel 2-core CPU, where plain MLPs with the same config reached 0.58, 0.38
     and 0.59. Under these tests' XLA flags on an AMD 2-vCPU VM, seed 0 reached 0.875 at 8,000 and
-    0.98 at 12,000 (seeds 1 and 2: 1.0 and 0.92 at 8,000), so the run is 12,000 steps."""
+    0.98 at 12,000 (seeds 1 and 2: 1.0 and 0.92 at 8,000), so the run is 12,000 steps.
+    Re-measured with the batched critics (2026-12-23, same VM and flags), final evaluation of
+    64 episodes: seeds 0 / 1 / 2 at 6,000 steps 0.98 / 0.91 / 0.83, at 8,000 0.875 / 1.0 / 0.92
+    (plain MLPs at 6,000: 0.52 / 0.45 / 0.47); 8 envs instead of 4 at 12,000 steps gave seed 0
+    0.875 again. So neither fewer steps nor more envs keeps seed 0 above the threshold, and
+    this test, the suite's slowest (75 s alone, about 130 s beside the other worker), stays."""
     env, config = multi_goal_reach
     _, metrics = train(env, config)
     assert metrics["eval/success_rate"] >= 0.9
