@@ -25,8 +25,16 @@ Examples::
     python benchmarks/sac_vs_brax.py --steps 4000 --num-envs 4            # CPU, quick
     python benchmarks/sac_vs_brax.py --steps 2000000 --num-envs 256 --grad-updates 32 \\
         --out results.json                                                # GPU
-    python benchmarks/sac_vs_brax.py --env installation --steps 1000000 --num-envs 256 \
+    python benchmarks/sac_vs_brax.py --env installation --steps 1000000 --num-envs 256 \\
         --hidden 400 300 --tau 0.02 --grad-updates 32 --learning-starts 10000 --out inst.json
+
+Where both sides do not fit one process's time (the installation env on an H200: about
+130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
+them as two calls on one machine and pool their files::
+
+    python benchmarks/sac_vs_brax.py --env installation ... --only ours --repeats 2 --out a.json
+    python benchmarks/sac_vs_brax.py --env installation ... --only brax --repeats 2 --out b.json
+    python benchmarks/sac_vs_brax.py --merge a.json b.json --out both.json
 
 ``--env installation`` trains Task 1's first curriculum stage (the env pinned to that stage's
 vector) with the env's own 100-step limit.
@@ -216,6 +224,69 @@ def run_brax(env, episode_length, args) -> dict:
     }
 
 
+SIDE_FREE = ("only", "repeats", "out", "trace", "merge")
+"""Settings that may differ between result files `merge` pools (where and how often they ran)."""
+
+
+def summarize(results: dict, runs: dict) -> dict:
+    """Print the comparison table of ``runs`` (``{side: [run dicts]}``) and fill ``results``
+    with each side's best / median and, with both sides, the speed-ups."""
+    s, sides = results["settings"], list(runs)
+    n = {side: len(r) for side, r in runs.items()}
+    print(f"{s['env']}, {s['steps']} env steps, {s['num_envs']} envs, "
+          f"{s['grad_updates']} grad steps/epoch, runs {n}, {results['device']}")
+    print(f"{'':6} {'steps/s best':>12} {'median':>8} {'CPU s/1k':>9} {'final eval':>11}  "
+          "return vs env steps (last run)")
+    for side in sides:
+        sps = [r["steps_per_second"] for r in runs[side]]
+        cpu = [r["cpu_seconds_per_1k_steps"] for r in runs[side]]
+        results[side] = {
+            "steps_per_second_best": max(sps),
+            "steps_per_second_median": float(np.median(sps)),
+            "cpu_seconds_per_1k_steps_best": min(cpu),
+            "final_eval_return": [r["final_eval_return"] for r in runs[side]],
+            "runs": runs[side],
+        }
+        curve = " ".join(f"{st}:{v:.0f}" for st, v in runs[side][-1]["curve"])
+        print(f"{side:6} {max(sps):12.0f} {np.median(sps):8.0f} {min(cpu):9.3f} "
+              f"{runs[side][-1]['final_eval_return']:11.1f}  {curve}")
+    if len(sides) == 2:
+        ours, brax = results["ours"], results["brax"]
+        results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]
+        results["speedup_median_steps_per_second"] = (ours["steps_per_second_median"]
+                                                      / brax["steps_per_second_median"])
+        results["speedup_cpu_time"] = brax["cpu_seconds_per_1k_steps_best"] / ours["cpu_seconds_per_1k_steps_best"]
+        print(f"speed-up (ours / brax): {results['speedup_best_steps_per_second']:.2f}x by best steps/s, "
+              f"{results['speedup_median_steps_per_second']:.2f}x by medians, "
+              f"{results['speedup_cpu_time']:.2f}x by CPU time")
+    return results
+
+
+def merge(paths) -> dict:
+    """Pool the runs of result files (``--out`` JSONs, e.g. an ``--only ours`` and an ``--only
+    brax`` call on one warm machine) into one comparison. The files must share the env, the
+    settings (all but `SIDE_FREE`) and the device; ``ValueError`` names the first that does not."""
+    loaded = []
+    for path in paths:
+        with open(path) as f:
+            loaded.append((path, json.load(f)))
+    first_path, first = loaded[0]
+    key = lambda r: ({k: v for k, v in r["settings"].items() if k not in SIDE_FREE}, r["device"])  # noqa: E731
+    runs: dict = {}
+    for path, r in loaded:
+        if key(r) != key(first):
+            mine, theirs = key(r), key(first)
+            diff = sorted(k for k in set(mine[0]) | set(theirs[0]) if mine[0].get(k) != theirs[0].get(k))
+            raise ValueError(f"{path} was not run like {first_path}: "
+                             + (f"settings {diff} differ" if diff else f"device {mine[1]!r} vs {theirs[1]!r}"))
+        for side in ("ours", "brax"):
+            runs.setdefault(side, []).extend(r.get(side, {}).get("runs", []))
+    runs = {side: r for side, r in runs.items() if r}
+    results = {"benchmark": "sac_vs_brax", "env": first["env"], "device": first["device"],
+               "settings": first["settings"], "merged": [str(p) for p in paths]}
+    return summarize(results, runs)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--env", choices=("pendulum", "installation"), default="pendulum")
@@ -238,11 +309,23 @@ def main(argv=None):
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="run nothing: pool the runs of these --out files (same settings and "
+                        "device, e.g. an --only ours and an --only brax call) into one comparison")
     p.add_argument("--trace", metavar="DIR",
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
                         "named scope of the training chunk (benchmarks/trace_split.py)")
     args = p.parse_args(argv)
+    if args.merge:
+        try:
+            results = merge(args.merge)
+        except (OSError, ValueError, KeyError) as e:
+            p.error(f"--merge: {e}")
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(results, f, indent=2)
+        return results
     env, episode_length = _env(args.env)
     results = {
         "benchmark": "sac_vs_brax",
@@ -261,30 +344,7 @@ def main(argv=None):
             r = runs[side][-1]  # progress, so a run cut short still tells what it measured
             print(f"[{side} run {repeat + 1}/{args.repeats}] {r['steps_per_second']:.0f} env steps/s, "
                   f"final eval {r['final_eval_return']:.1f}", file=sys.stderr, flush=True)
-    print(f"{args.env}, {args.steps} env steps, {args.num_envs} envs, "
-          f"{args.grad_updates} grad steps/epoch, {args.repeats} repeats, {results['device']}")
-    print(f"{'':6} {'steps/s best':>12} {'median':>8} {'CPU s/1k':>9} {'final eval':>11}  "
-          "return vs env steps (last run)")
-    for side in sides:
-        sps = [r["steps_per_second"] for r in runs[side]]
-        cpu = [r["cpu_seconds_per_1k_steps"] for r in runs[side]]
-        results[side] = {
-            "steps_per_second_best": max(sps),
-            "steps_per_second_median": float(np.median(sps)),
-            "cpu_seconds_per_1k_steps_best": min(cpu),
-            "final_eval_return": [r["final_eval_return"] for r in runs[side]],
-            "runs": runs[side],
-        }
-        curve = " ".join(f"{s}:{v:.0f}" for s, v in runs[side][-1]["curve"])
-        print(f"{side:6} {max(sps):12.0f} {np.median(sps):8.0f} {min(cpu):9.3f} "
-              f"{runs[side][-1]['final_eval_return']:11.1f}  {curve}")
-    if len(sides) == 2:
-        ratio = results["ours"]["steps_per_second_best"] / results["brax"]["steps_per_second_best"]
-        cpu_ratio = (results["brax"]["cpu_seconds_per_1k_steps_best"]
-                     / results["ours"]["cpu_seconds_per_1k_steps_best"])
-        results["speedup_best_steps_per_second"] = ratio
-        results["speedup_cpu_time"] = cpu_ratio
-        print(f"speed-up (ours / brax): {ratio:.2f}x by best steps/s, {cpu_ratio:.2f}x by CPU time")
+    summarize(results, runs)
     if args.trace:
         results["trace"] = _trace_report(env, episode_length, args, sides)
     if args.out:

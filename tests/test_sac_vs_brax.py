@@ -1,0 +1,54 @@
+"""benchmarks/sac_vs_brax.py --merge: result files of one-side calls pooled into one comparison
+(no training here; the runs are written by hand)."""
+
+import json
+
+import pytest
+from script_modules import load
+
+svb = load("benchmarks/sac_vs_brax.py")
+
+SETTINGS = {"env": "installation", "steps": 32768, "num_envs": 256, "grad_updates": 32,
+            "hidden": [400, 300], "seed": 0, "only": None, "repeats": 1, "out": None,
+            "trace": None, "merge": None}
+
+
+def _run(sps, cpu, final):
+    return {"steps_per_second": sps, "cpu_seconds_per_1k_steps": cpu, "final_eval_return": final,
+            "curve": [[0, 0.0], [32768, final]]}
+
+
+def _write(path, only, runs, device="gpu: NVIDIA H200", **changes):
+    result = {"benchmark": "sac_vs_brax", "env": "installation", "device": device,
+              "settings": {**SETTINGS, "only": only, "repeats": len(runs), **changes},
+              only: {"runs": runs}}
+    path.write_text(json.dumps(result))
+    return str(path)
+
+
+def test_merge_pools_one_side_calls_into_one_comparison(tmp_path, capsys):
+    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.20, -50.0), _run(11_000.0, 0.22, -40.0)])
+    brax = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.30, -70.0), _run(8_000.0, 0.32, -60.0)],
+                  out="brax.json")  # where a call wrote its file does not matter
+    out = tmp_path / "merged.json"
+    result = svb.main(["--merge", ours, brax, "--out", str(out)])
+    assert result["ours"]["steps_per_second_best"] == 11_000.0
+    assert result["brax"]["steps_per_second_median"] == 8_500.0
+    assert result["speedup_best_steps_per_second"] == pytest.approx(11_000 / 9_000)
+    assert result["speedup_median_steps_per_second"] == pytest.approx(10_500 / 8_500)
+    assert result["speedup_cpu_time"] == pytest.approx(0.30 / 0.20)
+    assert result["ours"]["final_eval_return"] == [-50.0, -40.0]
+    assert json.loads(out.read_text())["merged"] == [ours, brax]
+    assert "1.22x by best steps/s, 1.24x by medians, 1.50x by CPU time" in capsys.readouterr().out
+
+
+def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
+    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0)])
+    other = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], num_envs=128)
+    with pytest.raises(SystemExit):  # argparse's error: exit 2 with the message below
+        svb.main(["--merge", ours, other])
+    with pytest.raises(ValueError, match=r"brax.json was not run like .*ours.json: settings \['num_envs'\]"):
+        svb.merge([ours, other])
+    h100 = _write(tmp_path / "h100.json", "brax", [_run(9_000.0, 0.3, -70.0)], device="gpu: NVIDIA H100")
+    with pytest.raises(ValueError, match="device 'gpu: NVIDIA H100' vs 'gpu: NVIDIA H200'"):
+        svb.merge([ours, h100])
