@@ -9,9 +9,13 @@ its policy, we with uniform random actions; Brax parameterises the std by softpl
 log-std; Brax's ``AutoResetWrapper`` restarts an env from its first state, ours draws a fresh
 start.
 
-Throughput excludes compilation on both sides: ours is ``steps_per_second`` of the compiled
-chunks; Brax's is the mean ``training/sps`` of its epochs after the first (which includes the
-compile). Both sides also get the process CPU time per 1,000 env steps between their progress
+Throughput excludes compilation and counts only training with gradient steps on both
+sides: Brax's is the mean ``training/sps`` of its epochs after the first (which includes the
+compile; its prefill of ``--learning-starts`` transitions runs outside the timed epochs);
+ours is the rate of the compiled chunks whose epochs all run gradient steps
+(`training_rate`). Until 2026-12-24 ours was the rate of all chunks, prefill epochs included,
+which flattered ours (the installation A/B spent 39 of its 128 epochs before
+``--learning-starts``); that rate is still in the JSON as ``steps_per_second_all_chunks``. Both sides also get the process CPU time per 1,000 env steps between their progress
 reports after the first (evaluations included, a few ms here), which is steadier than wall time
 on a shared CPU. ``--repeats`` alternates the two sides and reports the best and median.
 
@@ -139,19 +143,44 @@ def _our_config(env, episode_length, args) -> SACConfig:
     )
 
 
+def training_rate(chunks, learning_starts: int, num_envs: int) -> float:
+    """Env steps/s of the chunks whose epochs all ran gradient steps, from ``chunks`` =
+    ``[(env steps at the chunk's end, run seconds so far)]`` of a fresh run (compile excluded,
+    as `mjxassembly.sac.train` times them). An epoch updates once the buffer holds
+    ``learning_starts`` transitions after its insert, so a chunk that starts at env step ``s``
+    counts when ``s + num_envs >= learning_starts``. This is what Brax's ``training/sps``
+    measures (its prefill runs outside the timed epochs). NaN when no chunk qualifies."""
+    steps = seconds = 0.0
+    prev_steps = prev_s = 0.0
+    for end, run_s in chunks:
+        if prev_steps + num_envs >= max(learning_starts, 1):
+            steps += end - prev_steps
+            seconds += run_s - prev_s
+        prev_steps, prev_s = end, run_s
+    return steps / seconds if seconds > 0 else float("nan")
+
+
 def run_ours(env, episode_length, args) -> dict:
     config = _our_config(env, episode_length, args)
-    curve, clock = [], []
+    curve, clock, chunks = [], [], []
 
     def progress(step, metrics):
         clock.append((int(step), time.process_time()))
+        # the trainer's steps_per_second is cumulative over the run's chunks (compile excluded)
+        chunks.append((int(step), int(step) / metrics["steps_per_second"]))
         if "eval/episode_reward" in metrics:
             curve.append((int(step), metrics["eval/episode_reward"]))
 
     t0 = time.perf_counter()
     _, m = train(env, config, progress_fn=progress)
+    rate = training_rate(chunks, args.learning_starts, args.num_envs)
+    if not np.isfinite(rate):
+        raise SystemExit(f"no chunk of ours ran gradient steps in every epoch: --steps {args.steps} "
+                         f"with --num-evals {args.num_evals} chunks and --learning-starts "
+                         f"{args.learning_starts}; raise --steps")
     return {
-        "steps_per_second": m["steps_per_second"],
+        "steps_per_second": rate,
+        "steps_per_second_all_chunks": m["steps_per_second"],
         "cpu_seconds_per_1k_steps": _cpu_per_1k(clock),
         "final_eval_return": m["eval/episode_reward"],
         "curve": curve,
@@ -247,9 +276,14 @@ def summarize(results: dict, runs: dict) -> dict:
             "final_eval_return": [r["final_eval_return"] for r in runs[side]],
             "runs": runs[side],
         }
+        every = [r["steps_per_second_all_chunks"] for r in runs[side] if "steps_per_second_all_chunks" in r]
+        if every:  # ours: the rate with the prefill epochs, as reported before 2026-12-24
+            results[side]["steps_per_second_all_chunks_best"] = max(every)
         curve = " ".join(f"{st}:{v:.0f}" for st, v in runs[side][-1]["curve"])
         print(f"{side:6} {max(sps):12.0f} {np.median(sps):8.0f} {min(cpu):9.3f} "
               f"{runs[side][-1]['final_eval_return']:11.1f}  {curve}")
+        if every:
+            print(f"{'':6} (all chunks, prefill epochs included: best {max(every):.0f})")
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]

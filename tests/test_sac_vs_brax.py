@@ -2,6 +2,7 @@
 (no training here; the runs are written by hand)."""
 
 import json
+import math
 
 import pytest
 from script_modules import load
@@ -52,3 +53,18 @@ def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
     h100 = _write(tmp_path / "h100.json", "brax", [_run(9_000.0, 0.3, -70.0)], device="gpu: NVIDIA H100")
     with pytest.raises(ValueError, match="device 'gpu: NVIDIA H100' vs 'gpu: NVIDIA H200'"):
         svb.merge([ours, h100])
+
+
+def test_training_rate_counts_only_chunks_whose_epochs_all_update():
+    # 4 chunks of 8,192 env steps at 256 envs, learning from 10,000 transitions (the GPU
+    # installation A/B): an epoch updates once its insert brings the buffer to 10,000, so the
+    # chunk starting at 8,192 (8,448 after its first insert) has prefill epochs and only the
+    # last two count. Run seconds so far: a cheap prefill chunk, then 1 s per full chunk.
+    chunks = [(8192, 0.1), (16384, 0.9), (24576, 1.9), (32768, 2.9)]
+    assert svb.training_rate(chunks, 10_000, 256) == pytest.approx(16384 / 2.0)
+    # the chunk starting at 9,744 fills the buffer to 10,000 with its first insert: it counts
+    assert svb.training_rate([(9744, 0.1), (20000, 1.1)], 10_000, 256) == pytest.approx(10256 / 1.0)
+    assert math.isnan(svb.training_rate([(9743, 0.1), (20000, 1.1)], 10_000, 256))
+    # learning from the first transition: every chunk counts; none past the prefill: NaN
+    assert svb.training_rate(chunks, 0, 256) == pytest.approx(32768 / 2.9)
+    assert math.isnan(svb.training_rate([(8192, 0.1)], 10_000, 256))
