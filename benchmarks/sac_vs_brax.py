@@ -15,8 +15,9 @@ compile; its prefill of ``--learning-starts`` transitions runs outside the timed
 ours is the rate of the compiled chunks whose epochs all run gradient steps
 (`training_rate`). Until 2026-12-24 ours was the rate of all chunks, prefill epochs included,
 which flattered ours (the installation A/B spent 39 of its 128 epochs before
-``--learning-starts``); that rate is still in the JSON as ``steps_per_second_all_chunks``. Both sides also get the process CPU time per 1,000 env steps between their progress
-reports after the first (evaluations included, a few ms here), which is steadier than wall time
+``--learning-starts``); that rate is still in the JSON as ``steps_per_second_all_chunks``.
+Both sides also get the process CPU time per 1,000 env steps between their progress reports
+after the first (evaluations included, a few ms here), which is steadier than wall time
 on a shared CPU. ``--repeats`` alternates the two sides and reports the best and median.
 
 **Shim (peer run only):** brax 0.14.2's SAC calls ``jax.device_put_replicated``, which current
@@ -314,7 +315,12 @@ def merge(paths) -> dict:
             raise ValueError(f"{path} was not run like {first_path}: "
                              + (f"settings {diff} differ" if diff else f"device {mine[1]!r} vs {theirs[1]!r}"))
         for side in ("ours", "brax"):
-            runs.setdefault(side, []).extend(r.get(side, {}).get("runs", []))
+            side_runs = r.get(side, {}).get("runs", [])
+            if side == "ours" and any("steps_per_second_all_chunks" not in x for x in side_runs):
+                raise ValueError(f"{path}: ours was timed over all chunks, prefill epochs included "
+                                 "(the script before 2026-12-24), so it does not compare with "
+                                 "Brax's training/sps; run it again")
+            runs.setdefault(side, []).extend(side_runs)
     runs = {side: r for side, r in runs.items() if r}
     results = {"benchmark": "sac_vs_brax", "env": first["env"], "device": first["device"],
                "settings": first["settings"], "merged": [str(p) for p in paths]}

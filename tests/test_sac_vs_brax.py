@@ -14,9 +14,12 @@ SETTINGS = {"env": "installation", "steps": 32768, "num_envs": 256, "grad_update
             "trace": None, "merge": None}
 
 
-def _run(sps, cpu, final):
-    return {"steps_per_second": sps, "cpu_seconds_per_1k_steps": cpu, "final_eval_return": final,
-            "curve": [[0, 0.0], [32768, final]]}
+def _run(sps, cpu, final, all_chunks=None):
+    run = {"steps_per_second": sps, "cpu_seconds_per_1k_steps": cpu, "final_eval_return": final,
+           "curve": [[0, 0.0], [32768, final]]}
+    if all_chunks is not None:  # ours also reports its rate with the prefill epochs
+        run["steps_per_second_all_chunks"] = all_chunks
+    return run
 
 
 def _write(path, only, runs, device="gpu: NVIDIA H200", **changes):
@@ -28,7 +31,8 @@ def _write(path, only, runs, device="gpu: NVIDIA H200", **changes):
 
 
 def test_merge_pools_one_side_calls_into_one_comparison(tmp_path, capsys):
-    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.20, -50.0), _run(11_000.0, 0.22, -40.0)])
+    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.20, -50.0, 12_000.0),
+                                                   _run(11_000.0, 0.22, -40.0, 12_500.0)])
     brax = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.30, -70.0), _run(8_000.0, 0.32, -60.0)],
                   out="brax.json")  # where a call wrote its file does not matter
     out = tmp_path / "merged.json"
@@ -39,12 +43,13 @@ def test_merge_pools_one_side_calls_into_one_comparison(tmp_path, capsys):
     assert result["speedup_median_steps_per_second"] == pytest.approx(10_500 / 8_500)
     assert result["speedup_cpu_time"] == pytest.approx(0.30 / 0.20)
     assert result["ours"]["final_eval_return"] == [-50.0, -40.0]
+    assert result["ours"]["steps_per_second_all_chunks_best"] == 12_500.0
     assert json.loads(out.read_text())["merged"] == [ours, brax]
     assert "1.22x by best steps/s, 1.24x by medians, 1.50x by CPU time" in capsys.readouterr().out
 
 
 def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
-    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0)])
+    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0, 12_000.0)])
     other = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], num_envs=128)
     with pytest.raises(SystemExit):  # argparse's error: exit 2 with the message below
         svb.main(["--merge", ours, other])
@@ -68,3 +73,11 @@ def test_training_rate_counts_only_chunks_whose_epochs_all_update():
     # learning from the first transition: every chunk counts; none past the prefill: NaN
     assert svb.training_rate(chunks, 0, 256) == pytest.approx(32768 / 2.9)
     assert math.isnan(svb.training_rate([(8192, 0.1)], 10_000, 256))
+
+
+def test_merge_refuses_ours_timed_with_its_prefill_epochs(tmp_path):
+    # ours timed the old way (all chunks, prefill epochs included): not comparable
+    old = _write(tmp_path / "old.json", "ours", [_run(10_945.0, 0.2, -53.0)])
+    brax = _write(tmp_path / "brax9.json", "brax", [_run(9_071.0, 0.3, -69.0)])
+    with pytest.raises(ValueError, match="old.json: ours was timed over all chunks"):
+        svb.merge([old, brax])
