@@ -42,24 +42,27 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-RETIRED_SAC_FIELDS = {"cond_free_epochs": False}
-"""`SACConfig` fields that runs saved and that are gone, with the value that trained as today's
-code does (``cond_free_epochs``: a second chunk program without the epoch's two ``lax.cond``,
-removed when the H200 measured no gain, benchmarks/RESULTS.md "SAC vs Brax")."""
+RETIRED_SAC_FIELDS = {"cond_free_epochs": (False,), "batched_critics": (True, False)}
+"""`SACConfig` fields that runs saved and that are gone, with the values today's code can
+continue (the first is how it trains). ``cond_free_epochs``: a second chunk program without the
+epoch's two ``lax.cond``, removed when the H200 measured no gain. ``batched_critics``: the twin
+critics' layers as one batched matmul, now the only form; the per-critic form (False) has the
+same parameters, so its runs go on in the batched one (other float rounding). Both in
+benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
 
 
 def upgrade_sac(fields: Mapping[str, Any], where: str = "run") -> dict[str, Any]:
     """A copy of a run's saved ``SACConfig`` fields without the `RETIRED_SAC_FIELDS`.
 
     Raises:
-      ValueError: naming ``where``, when a retired field holds another value than the one
-        today's code trains with (that run cannot be continued as it was).
+      ValueError: naming ``where``, when a retired field holds a value today's code cannot
+        continue (that run cannot be continued as it was).
     """
     out = dict(fields)
-    for name, value in RETIRED_SAC_FIELDS.items():
-        if name in out and out.pop(name) != value:
+    for name, values in RETIRED_SAC_FIELDS.items():
+        if name in out and out.pop(name) not in values:
             raise ValueError(f"{where}: trained with SACConfig.{name}={fields[name]!r}, a setting "
-                             f"this version no longer has (it trains as {name}={value!r})")
+                             f"this version no longer has (it trains as {name}={values[0]!r})")
     return out
 
 
