@@ -148,13 +148,10 @@ class TwinCritic(nn.Module):
         x = jnp.concatenate([obs.astype(jnp.float32), action], axis=-1)
         k = self.num_critics
         kernel_init = nn.initializers.lecun_normal(batch_axis=(0,))
-        layers, in_size = [], x.shape[-1]
-        for i, width in enumerate(tuple(self.hidden_sizes) + (1,)):
-            layers.append((self.param(f"kernel_{i}", kernel_init, (k, in_size, width)),
-                           self.param(f"bias_{i}", nn.initializers.zeros_init(), (k, width))))
-            in_size = width
         h = x  # then [k, ..., width]
-        for i, (kernel, bias) in enumerate(layers):
+        for i, width in enumerate(tuple(self.hidden_sizes) + (1,)):
+            kernel = self.param(f"kernel_{i}", kernel_init, (k, h.shape[-1], width))
+            bias = self.param(f"bias_{i}", nn.initializers.zeros_init(), (k, width))
             if i:
                 h = nn.relu(h)
             spec = "...i,kio->k...o" if i == 0 else "k...i,kio->k...o"
