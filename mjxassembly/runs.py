@@ -200,13 +200,25 @@ class Run:
         return self.curriculum.stages[index].name
 
 
-def _sac_config(record: Mapping[str, Any]):
-    """The `SACConfig` saved under ``record["sac"]`` (fields it lacks take their defaults)."""
+def _sac_config(record: Mapping[str, Any], where: str | Path = "run"):
+    """The `SACConfig` saved under ``record["sac"]`` (fields it lacks take their defaults), for
+    evaluation: `RETIRED_SAC_FIELDS` are dropped whatever their value (none of them shapes the
+    actor), unlike `upgrade_sac`, which is for continuing the training.
+
+    Raises:
+        ValueError: naming ``where``, for a field this version's `SACConfig` does not know
+            (a run saved by a newer version: read with defaults, its networks could differ).
+    """
     from mjxassembly.sac import SACConfig
 
     fields = {f.name for f in dataclasses.fields(SACConfig)}
+    saved = {k: v for k, v in record["sac"].items() if k not in RETIRED_SAC_FIELDS}
+    unknown = sorted(set(saved) - fields)
+    if unknown:
+        raise ValueError(f"{where}: saved with SACConfig fields this version does not have: "
+                         f"{', '.join(unknown)} (saved by a newer mjxassembly?)")
     return SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
-                        for k, v in record["sac"].items() if k in fields})
+                        for k, v in saved.items()})
 
 
 def _inference(sac, env) -> Policy:
@@ -240,7 +252,7 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
     if not config_path.is_file():
         raise CheckpointError(f"{run_dir}: no config.json there (not a train.py run dir)")
     record = json.loads(config_path.read_text())
-    sac = _sac_config(record)
+    sac = _sac_config(record, run_dir)
     args = record.get("args", {})
     is_installation = record.get("env", args.get("env")) == "installation"
     parts = (("actor_params",), ("extra", "state")) if is_installation else (("actor_params",),)
@@ -423,7 +435,7 @@ def _load_policy(directory: Path, step: int | None, engine: str | None,
     record, params, curriculum = _read_policy(directory)
     if step is not None and step != record["step"]:
         raise CheckpointError(f"policy dir {directory} holds env step {record['step']} only, not {step}")
-    return Run(directory, int(record["step"]), record, _sac_config(record),
+    return Run(directory, int(record["step"]), record, _sac_config(record, directory),
                installation_env(record["args"], engine, env_changes), params, curriculum,
                int(record["stage"]))
 
@@ -444,7 +456,7 @@ def with_policy(run: Run, directory: str | Path) -> Run:
         raise ValueError(f"{run.run_dir}: not an installation run")
     task_of = lambda r: r.get("task", r.get("args", {}).get("task"))  # noqa: E731 (train.py: in args)
     same = {"task": task_of(record) == task_of(run.record),
-            "SAC config": _sac_config(record) == run.sac,
+            "SAC config": _sac_config(record, directory) == run.sac,
             "env flags": installation_config(record["args"]) == installation_config(run.record["args"])}
     if not all(same.values()):
         raise ValueError(f"{directory}: another run than {run.run_dir} (its "

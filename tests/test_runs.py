@@ -56,6 +56,23 @@ def test_upgrade_sac_drops_retired_fields_at_the_value_runs_trained_with(pendulu
         train_script.main(["--resume", str(run_dir), "--steps", "800", "--no-plots"])
 
 
+def test_load_run_drops_retired_sac_fields_and_refuses_unknown_ones(pendulum_run, tmp_path):
+    import shutil
+    run_dir = tmp_path / "copy"
+    shutil.copytree(pendulum_run, run_dir)
+    config = json.loads((run_dir / "config.json").read_text())
+    # evaluation does not train: a retired field loads at any value, even one resume refuses
+    config["sac"].update(cond_free_epochs=True, batched_critics=False)
+    (run_dir / "config.json").write_text(json.dumps(config))
+    assert runs.load_run(run_dir).sac == runs.load_run(pendulum_run).sac
+    # a field this version lacks would build its networks with defaults: an error, not a guess
+    config["sac"]["critic_width_scale"] = 2
+    (run_dir / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=f"{run_dir}: saved with SACConfig fields this version "
+                                         "does not have: critic_width_scale"):
+        runs.load_run(run_dir)
+
+
 def test_load_run_restores_the_checkpointed_actor(pendulum_run):
     run = runs.load_run(pendulum_run)
     assert run.step == 400 and run.curriculum is None and run.sac.hidden_sizes == (16, 16)
