@@ -241,7 +241,7 @@ def load_run(run_dir: str | Path, step: int | None = None, engine: str | None = 
         CheckpointError: not a run dir, no checkpoint, or no checkpoint at ``step``; the
             message names the run dir and the steps there are.
         ValueError: ``env_changes`` that are not valid `InstallationConfig` fields or values,
-            or any for a Pendulum run.
+            or any for a Pendulum run; a saved SAC config with fields this version lacks.
     """
     from mjxassembly.memory import CheckpointError, SACCheckpointer
 
