@@ -51,18 +51,30 @@ same parameters, so its runs go on in the batched one (other float rounding). Bo
 benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
 
 
-def upgrade_sac(fields: Mapping[str, Any], where: str = "run") -> dict[str, Any]:
+def upgrade_sac(fields: Mapping[str, Any], where: str = "run",
+                continuing: bool = True) -> dict[str, Any]:
     """A copy of a run's saved ``SACConfig`` fields without the `RETIRED_SAC_FIELDS`.
 
+    ``continuing``: the run trains on (``train.py --resume``), so a retired field must hold a
+    value today's code can continue; False (evaluation, which does not train) drops them
+    whatever their value (none of them shapes the actor).
+
     Raises:
-      ValueError: naming ``where``, when a retired field holds a value today's code cannot
-        continue (that run cannot be continued as it was).
+      ValueError: naming ``where``, when continuing a run whose retired field holds a value
+        today's code cannot continue, or for a field this version's `SACConfig` does not
+        know (a run saved by a newer version: read with defaults, its networks could differ).
     """
+    from mjxassembly.sac import SACConfig
+
     out = dict(fields)
     for name, values in RETIRED_SAC_FIELDS.items():
-        if name in out and out.pop(name) not in values:
+        if name in out and out.pop(name) not in values and continuing:
             raise ValueError(f"{where}: trained with SACConfig.{name}={fields[name]!r}, a setting "
                              f"this version no longer has (it trains as {name}={values[0]!r})")
+    unknown = sorted(set(out) - {f.name for f in dataclasses.fields(SACConfig)})
+    if unknown:
+        raise ValueError(f"{where}: saved with SACConfig fields this version does not have: "
+                         f"{', '.join(unknown)} (saved by a newer mjxassembly?)")
     return out
 
 
@@ -201,22 +213,11 @@ class Run:
 
 
 def _sac_config(record: Mapping[str, Any], where: str | Path = "run"):
-    """The `SACConfig` saved under ``record["sac"]`` (fields it lacks take their defaults), for
-    evaluation: `RETIRED_SAC_FIELDS` are dropped whatever their value (none of them shapes the
-    actor), unlike `upgrade_sac`, which is for continuing the training.
-
-    Raises:
-        ValueError: naming ``where``, for a field this version's `SACConfig` does not know
-            (a run saved by a newer version: read with defaults, its networks could differ).
-    """
+    """The `SACConfig` saved under ``record["sac"]`` for evaluation (fields it lacks take their
+    defaults; `upgrade_sac` with ``continuing=False``, whose ``ValueError`` names ``where``)."""
     from mjxassembly.sac import SACConfig
 
-    fields = {f.name for f in dataclasses.fields(SACConfig)}
-    saved = {k: v for k, v in record["sac"].items() if k not in RETIRED_SAC_FIELDS}
-    unknown = sorted(set(saved) - fields)
-    if unknown:
-        raise ValueError(f"{where}: saved with SACConfig fields this version does not have: "
-                         f"{', '.join(unknown)} (saved by a newer mjxassembly?)")
+    saved = upgrade_sac(record["sac"], str(where), continuing=False)
     return SACConfig(**{k: tuple(v) if isinstance(v, list) else v   # JSON turned tuples into lists
                         for k, v in saved.items()})
 

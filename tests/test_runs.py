@@ -54,6 +54,12 @@ def test_upgrade_sac_drops_retired_fields_at_the_value_runs_trained_with(pendulu
     (run_dir / "config.json").write_text(json.dumps(config))
     with pytest.raises(SystemExit, match=f"--resume {run_dir}: trained with SACConfig.cond_free"):
         train_script.main(["--resume", str(run_dir), "--steps", "800", "--no-plots"])
+    # a field this version lacks: the same clear stop (it was SACConfig's TypeError)
+    config["sac"].update(cond_free_epochs=False, critic_width_scale=2)
+    (run_dir / "config.json").write_text(json.dumps(config))
+    with pytest.raises(SystemExit, match=f"--resume {run_dir}: saved with SACConfig fields this "
+                                         "version does not have: critic_width_scale"):
+        train_script.main(["--resume", str(run_dir), "--steps", "800", "--no-plots"])
 
 
 def test_load_run_drops_retired_sac_fields_and_refuses_unknown_ones(pendulum_run, tmp_path):
