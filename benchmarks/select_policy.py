@@ -16,6 +16,12 @@ as the printed command says.
 
 Arguments are policy dirs or dirs of them (``step_<N>/`` each, as ``--keep-top`` writes), all
 of one run: the env is built and the evaluation compiled once (``runs.with_policy``).
+
+``--soup DIR`` adds one more candidate: the parameter average of the candidates' actors (a
+"model soup"), written to DIR as a policy dir. The kept actors of a final stage are a few
+64k-step chunks apart at the lowest learning rate, so they lie close together (RESULTS.md:
+weights 2-6 % apart between two chunks); whether their average does better than each is what
+the selection on fresh starts then says, as for any candidate.
 """
 
 from __future__ import annotations
@@ -25,6 +31,9 @@ import json
 import logging
 import sys
 from pathlib import Path
+
+import jax
+import jax.numpy as jnp
 
 from mjxassembly import runs
 
@@ -44,31 +53,52 @@ def candidates(paths) -> list[Path]:
     return out
 
 
+def write_soup(policies: list[runs.Run], directory: str | Path) -> Path:
+    """Write the parameter average of the actors of ``policies`` (`runs.Run` s of one run, e.g.
+    from `runs.with_policy`) to ``directory`` as a policy dir, recorded as the latest one's
+    env step and stage with ``soup_of`` (the env steps averaged). Returns the dir."""
+    if len(policies) < 2:
+        raise ValueError(f"a soup needs at least 2 policy dirs, got {len(policies)}")
+    latest = max(policies, key=lambda r: r.step)
+    params = jax.tree.map(lambda *leaves: jnp.mean(jnp.stack(leaves), axis=0),
+                          *(r.actor_params for r in policies))
+    rec = latest.record
+    return runs.save_policy(directory, sac=latest.sac, args=rec["args"], task=rec["task"],
+                            step=latest.step, stage=rec["stage"], insertions=rec["insertions"],
+                            actor_params=params, extra={"soup_of": sorted(r.step for r in policies)})
+
+
 def select(dirs, episodes: int = 256, seed: int = 3, num_envs: int = 64, engine: str | None = None,
-           env_changes=None, base: runs.Run | None = None, progress=None) -> dict:
+           env_changes=None, base: runs.Run | None = None, progress=None,
+           soup: str | Path | None = None) -> dict:
     """Evaluate each policy dir of ``dirs`` (one run's) at the final stage on the same starts.
 
     ``base``: an already loaded `runs.Run` of that run whose env (and compiled evaluation) is
-    reused; default: ``load_run(dirs[0])``.
+    reused; default: ``load_run(dirs[0])``. ``soup``: also write the average of their actors
+    there (`write_soup`) and evaluate it as the last candidate.
 
     Returns:
-        ``{"episodes", "seed", "candidates": [{"policy_dir", "step", "score", "success":
-        {hardware: rate}, "worst", "mean"}], "pick": index into candidates}``.
+        ``{"episodes", "seed", "candidates": [{"policy_dir", "step", "score", "soup_of",
+        "success": {hardware: rate}, "worst", "mean"}], "pick": index into candidates}``.
     """
     dirs = [Path(d) for d in dirs]
     if not dirs:
         raise ValueError("no policy dirs to select from")
     if base is None:
         base = runs.load_run(dirs[0], engine=engine, env_changes=env_changes)
+    policies = [runs.with_policy(base, d) for d in dirs]  # all of one run, or a ValueError now
+    if soup is not None:
+        policies.append(runs.with_policy(base, write_soup(policies, soup)))
     rows = []
-    for i, d in enumerate(dirs):
-        run = runs.with_policy(base, d)
+    for i, run in enumerate(policies):
+        d = run.run_dir
         if progress is not None:
-            progress(f"candidate {i + 1}/{len(dirs)}: {d} (env step {run.step})")
+            progress(f"candidate {i + 1}/{len(policies)}: {d} (env step {run.step})")
         result = runs.evaluate(run, "final", episodes=episodes, num_envs=num_envs, seed=seed)
         success = {hw: r["success_rate"] for hw, r in result["hardware"].items()}
         rows.append({"policy_dir": str(d), "step": run.step, "score": run.record.get("score"),
-                     "success": success, "worst": min(success.values()),
+                     "soup_of": run.record.get("soup_of"), "success": success,
+                     "worst": min(success.values()),
                      "mean": sum(success.values()) / len(success)})
     pick = max(range(len(rows)), key=lambda i: (rows[i]["worst"], rows[i]["mean"]))
     return {"episodes": episodes, "seed": seed, "candidates": rows, "pick": pick}
@@ -83,7 +113,8 @@ def format_selection(result: dict) -> str:
              + f" {'worst':>6}"]
     for i, r in enumerate(rows):
         score = "-" if r["score"] is None else f"{r['score']:.3f}"
-        lines.append(f"{r['step']:>9} {score:>6} " + " ".join(
+        step = "soup" if r.get("soup_of") else r["step"]
+        lines.append(f"{step:>9} {score:>6} " + " ".join(
             f"{100 * r['success'][h]:>11.1f}%" for h in hardware)
             + f" {100 * r['worst']:>5.1f}%" + ("  <- pick" if i == result["pick"] else ""))
     pick = rows[result["pick"]]
@@ -103,13 +134,16 @@ def main(argv=None) -> int:
                    "(default 3; measure the pick with another)")
     p.add_argument("--engine", choices=("mjx", "c"), help="physics engine (default: by device)")
     runs.add_approach_arguments(p, evaluation=True)
+    p.add_argument("--soup", metavar="DIR", help="also write the average of the candidates' "
+                   "actors to DIR as a policy dir and evaluate it as one more candidate")
     p.add_argument("--out", help="also write the result as JSON here")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
 
     def compute(changes):
         return select(candidates(args.dirs), args.episodes, args.seed, args.num_envs,
-                      args.engine, changes, progress=lambda s: print(s, file=sys.stderr))
+                      args.engine, changes, progress=lambda s: print(s, file=sys.stderr),
+                      soup=args.soup)
 
     return runs.script_result("select_policy.py", args, compute, format_selection)
 

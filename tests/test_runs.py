@@ -310,6 +310,17 @@ def test_select_policy_evaluates_each_kept_actor_on_the_same_starts(task2_loaded
     assert rows[0]["success"] == {"hinge_track": 0.0, "operator": 0.0, "ramp": 0.0}  # still: no success
     assert result["pick"] == max((0, 1), key=lambda i: (rows[i]["worst"], rows[i]["mean"]))
     assert "measure it on other starts" in select_script.format_selection(result)
+    # --soup: the mean of the candidates' actors as one more candidate, on the same starts
+    souped = select_script.select(dirs, episodes=2, num_envs=2, seed=0, base=run,
+                                  soup=tmp_path / "soup")
+    assert souped["candidates"][:2] == rows and souped["candidates"][2]["soup_of"] == [700, 900]
+    soup = runs.with_policy(run, tmp_path / "soup")
+    assert soup.step == 900 and soup.stage == 11
+    for s, a in zip(jax.tree.leaves(soup.actor_params), jax.tree.leaves(run.actor_params)):
+        np.testing.assert_allclose(s, a / 2, rtol=1e-6)  # the mean of the actor and zeros
+    assert "     soup " in select_script.format_selection(souped)
+    with pytest.raises(ValueError, match="a soup needs at least 2 policy dirs, got 1"):
+        select_script.select(dirs[:1], base=run, soup=tmp_path / "soup1")
     other = dict(run.record["args"], approach_speed_limit=0.04)  # trained under a cap
     runs.save_policy(tmp_path / "other", sac=run.sac, args=other, task="task2", step=1, stage=11,
                      insertions=[2], actor_params=run.actor_params)
