@@ -124,7 +124,9 @@ def run(mode: str, args, t_script: float) -> dict:
     env = runs.installation_env(vars(args))
     task = cgrls.load(args.task)
     if mode == "curriculum":
-        hook = cgrls.CurriculumHook(task, cgrls.CurriculumConfig(), num_envs,
+        curriculum_config = cgrls.CurriculumConfig(
+            new_task_explore_episodes=args.new_task_explore_episodes)
+        hook = cgrls.CurriculumHook(task, curriculum_config, num_envs,
                                     set_curriculum=env.set_curriculum, causes=FAILURE_NAMES)
     else:
         hook = sac_run.fixed_hook(final_stage_vector(task))
@@ -176,7 +178,9 @@ def run(mode: str, args, t_script: float) -> dict:
             "curriculum_events": hook.history,
             "curriculum_config": {"success_threshold": hook.config.success_threshold,
                                   "window": hook.config.window,
-                                  "stall_episodes": hook.config.stall_episodes},
+                                  "stall_episodes": hook.config.stall_episodes,
+                                  "new_task_explore": hook.config.new_task_explore,
+                                  "new_task_explore_episodes": hook.config.new_task_explore_episodes},
         })
     # the actor alone (about 1 MB): `python evaluate.py <out>/<mode>_policy` later, on any
     # machine, since this script keeps no checkpoint (no curriculum: the final stage throughout)
@@ -346,6 +350,13 @@ def main(argv=None) -> int:
                    help="episodes whose success rate the LR rule compares with 0.75 and 0.95 "
                         "(SACConfig.success_window; default 100, the thesis's; with the "
                         "curriculum the last N of the current stage, N <= its 1,000-episode window)")
+    from mjxassembly.curriculum import CurriculumConfig
+
+    p.add_argument("--new-task-explore-episodes", type=int, metavar="N",
+                   default=CurriculumConfig.new_task_explore_episodes,
+                   help="a top task entering after the first stage (Task 2's ramp) stops exploring "
+                        "after N of its episodes even without its 10 successes "
+                        "(CurriculumConfig.new_task_explore_episodes; default %(default)s; 0: no bound)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/task1_curriculum", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
@@ -362,7 +373,8 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.final_eval < 0:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
-    from mjxassembly.curriculum import CurriculumConfig
+    if args.new_task_explore_episodes < 0:
+        p.error(f"--new-task-explore-episodes must be >= 0, got {args.new_task_explore_episodes}")
 
     window = CurriculumConfig().window  # the stage window the LR rule reads with the curriculum
     if args.no_curriculum and args.lr_window < 1:

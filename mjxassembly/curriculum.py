@@ -961,6 +961,18 @@ class CurriculumConfig:
             ``learning_starts``. Without it a policy trained on the earlier tasks applies their
             habit to the new one: in Task 2 it drove the cup into the sill in all 1,602 ramp
             episodes of stage 6 (benchmarks/RESULTS.md).
+        new_task_explore_episodes: such a task also stops exploring once it has this many
+            recorded episodes, whatever its successes (0: no bound). Only uniformly random
+            explorers' episodes are recorded (scripted ones are not the policy's, see
+            ``SACConfig.scripted_fraction``), and where random actions cannot reach the task
+            the success rule alone never ends: under the approach caps
+            (``InstallationConfig.approach_speed_limit`` 0.04 m/s / ``approach_angular_limit``
+            0.3 rad/s inside 50 mm, where the ramp's stage-6 starts lie) the ramp had 1
+            success in 4,353 random episodes and explored until the run ended, 1.2M env steps
+            later (benchmarks/RESULTS.md, Task 2, twenty-ninth session). Without caps the ramp
+            reached 10 successes after 748-1,674 of its episodes (seed 1, twenty-fourth
+            session); the default bound lies above that, so it rarely ends an exploration the
+            success rule would have ended.
         lr_from_stage: the SAC learning-rate strategy (thesis Sec. 3.5.2: lowered when the
             success over the last 100 episodes passes 0.75 and 0.95) reads the last
             ``success_window`` episodes of the current stage (:meth:`CurriculumHook.lr_success`),
@@ -977,6 +989,7 @@ class CurriculumConfig:
     replay_fraction: float = 0.2
     spare_stages: int = 8
     new_task_explore: int = 10
+    new_task_explore_episodes: int = 2000
     lr_from_stage: bool = True
 
     def __post_init__(self):
@@ -989,7 +1002,7 @@ class CurriculumConfig:
             raise ValueError(f"new_task_fraction must be in [0, 1], got {self.new_task_fraction}")
         if not 0.0 <= self.replay_fraction < 1.0:
             raise ValueError(f"replay_fraction must be in [0, 1), got {self.replay_fraction}")
-        for name in ("spare_stages", "new_task_explore"):
+        for name in ("spare_stages", "new_task_explore", "new_task_explore_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {value!r}")
@@ -1322,12 +1335,16 @@ def metrics(tables: CurriculumTables, state: CurriculumState, hardware: Sequence
     return out
 
 
-def explore_mask(tables: CurriculumTables, state: CurriculumState, successes: int) -> jax.Array | None:
+def explore_mask(tables: CurriculumTables, state: CurriculumState, successes: int,
+                 episodes: int = 0) -> jax.Array | None:
     """Envs (bool ``[N]``) playing a top task absent from the first stage that has fewer than
-    ``successes`` recorded successes (None if ``successes`` is 0)."""
+    ``successes`` recorded successes and (``episodes`` > 0) fewer than ``episodes`` recorded
+    episodes (None if ``successes`` is 0)."""
     if successes <= 0:
         return None
     need = ~tables.active[0] & (state.task_successes < successes)  # [T]
+    if episodes > 0:
+        need = need & (state.task_episodes < episodes)
     return need[state.env_task]  # env_task is always a top task (init_state: 0)
 
 
@@ -1453,9 +1470,11 @@ class CurriculumHook:
 
     def explore(self, extra: CurriculumCarry) -> jax.Array | None:
         """Envs (bool ``[N]``) whose running episode plays a top task that entered after the
-        first stage and has fewer than ``config.new_task_explore`` successes so far: the trainer
-        gives them uniformly random actions (``EpisodeHook.explore``). None when off."""
-        return explore_mask(extra.tables, extra.state, self.config.new_task_explore)
+        first stage and has fewer than ``config.new_task_explore`` successes and fewer than
+        ``config.new_task_explore_episodes`` episodes so far: the trainer gives them
+        exploration actions (``EpisodeHook.explore``). None when off."""
+        return explore_mask(extra.tables, extra.state, self.config.new_task_explore,
+                            self.config.new_task_explore_episodes)
 
     def lr_success(self, extra: CurriculumCarry, window) -> tuple[jax.Array, jax.Array]:
         """The rate the trainer's LR strategy reads (``EpisodeHook.lr_success``): with

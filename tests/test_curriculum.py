@@ -349,7 +349,7 @@ def test_sample_in_jit_gives_the_current_stage_vectors(task1):
     np.testing.assert_allclose(params[0, task.curriculum_slice("ramp", "tool_x")], [0, 0.2, 0.01], atol=1e-7)
 
 
-def test_a_task_entering_late_explores_until_its_first_successes(task1, task2):
+def test_a_task_entering_late_explores_until_its_first_successes_or_an_episode_bound(task1, task2):
     # Task 2: the ramp (top task 2) enters at stage 6, after the hinge track and operator; its
     # envs act at random until it has new_task_explore successes. Task 1's only task is in
     # the first stage: never.
@@ -364,11 +364,20 @@ def test_a_task_entering_late_explores_until_its_first_successes(task1, task2):
         C.explore_mask(tables, state.replace(task_successes=jnp.asarray([50, 40, 3], jnp.int32)), 3),
         [False, False, False, False])
     assert C.explore_mask(tables, state, 0) is None
+    # new_task_explore_episodes: the ramp stops exploring after that many episodes without
+    # its successes (random actions under the approach caps hardly ever reach it)
+    tried = state.replace(task_episodes=jnp.asarray([900, 900, 40], jnp.int32))
+    np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 41), [False, False, True, True])
+    np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 40), [False, False, False, False])
+    np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 0), [False, False, True, True])
+    assert C.CurriculumConfig().new_task_explore_episodes == 2000
     t1 = C.compile_tables(task1, cfg)
     s1 = C.init_state(t1, cfg, 4)
     assert not np.any(np.asarray(C.explore_mask(t1, s1, 3)))
     with pytest.raises(ValueError, match="new_task_explore"):
         C.CurriculumConfig(new_task_explore=-1)
+    with pytest.raises(ValueError, match="new_task_explore_episodes must be an int >= 0"):
+        C.CurriculumConfig(new_task_explore_episodes=1.5)
 
 
 def test_tables_keep_their_shapes_when_a_stage_is_inserted(task1):

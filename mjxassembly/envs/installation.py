@@ -194,7 +194,12 @@ class InstallationConfig:
     0.04 m/s took the operator's cup crashes from 5.9 to 1.6 % but the hinge track from 95.7 to
     70.7 % (the cup swinging into the frame); with 0.3 rad/s on the angular part as well,
     crashes 0.4 %, hinge track / operator / ramp 87.5 / 94.5 / 96.5 % (95.7 / 93.8 / 98.4 %
-    without caps), the loss mostly UR5e-2 reaching the slowed arm. Not yet trained with."""
+    without caps), the loss mostly UR5e-2 reaching the slowed arm. Trained with once (Task 2
+    seed 1 at 0.04 / 0.3, twenty-ninth session): the hinge track and operator passed stages
+    1-5 (stage 6 at 384k env steps, 256k without caps), but the ramp, whose stage-6 starts
+    lie inside the onset, never left its new-task exploration (uniformly random actions
+    capped to 0.04 m/s reached it once in 4,353 episodes), so the curriculum stayed at
+    stage 6; hence ``CurriculumConfig.new_task_explore_episodes``."""
     approach_angular_limit: float = 0.0
     """Cap (rad/s) on UR5e-1's commanded angular tool speed inside :attr:`approach_onset`, the
     same way as :attr:`approach_speed_limit` (0: no cap, the thesis; either cap works alone). Why:
