@@ -962,17 +962,17 @@ class CurriculumConfig:
             habit to the new one: in Task 2 it drove the cup into the sill in all 1,602 ramp
             episodes of stage 6 (benchmarks/RESULTS.md).
         new_task_explore_episodes: such a task also stops exploring once it has this many
-            recorded episodes, whatever its successes (0: no bound). Only uniformly random
-            explorers' episodes are recorded (scripted ones are not the policy's, see
-            ``SACConfig.scripted_fraction``), and where random actions cannot reach the task
-            the success rule alone never ends: under the approach caps
+            recorded episodes, whatever its successes (0: no bound). While a task explores,
+            only its uniformly random explorers' episodes are recorded (scripted ones are not
+            the policy's, see ``SACConfig.scripted_fraction``), so where random actions cannot
+            reach the task the success rule alone may never end it: under the approach caps
             (``InstallationConfig.approach_speed_limit`` 0.04 m/s / ``approach_angular_limit``
             0.3 rad/s inside 50 mm, where the ramp's stage-6 starts lie) the ramp had 1
             success in 4,353 random episodes and explored until the run ended, 1.2M env steps
             later (benchmarks/RESULTS.md, Task 2, twenty-ninth session). Without caps the ramp
             reached 10 successes after 748-1,674 of its episodes (seed 1, twenty-fourth
-            session); the default bound lies above that, so it rarely ends an exploration the
-            success rule would have ended.
+            session); the default bound lies above that, so it should rarely end an exploration
+            the success rule would have ended.
         lr_from_stage: the SAC learning-rate strategy (thesis Sec. 3.5.2: lowered when the
             success over the last 100 episodes passes 0.75 and 0.95) reads the last
             ``success_window`` episodes of the current stage (:meth:`CurriculumHook.lr_success`),

@@ -370,7 +370,13 @@ def test_a_task_entering_late_explores_until_its_first_successes_or_an_episode_b
     np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 41), [False, False, True, True])
     np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 40), [False, False, False, False])
     np.testing.assert_array_equal(C.explore_mask(tables, tried, 3, 0), [False, False, True, True])
-    assert C.CurriculumConfig().new_task_explore_episodes == 2000
+    # the trainer's hook reads both from its config
+    bounded = C.CurriculumConfig(new_task_explore=3, new_task_explore_episodes=40)
+    hook = C.CurriculumHook(task2, bounded, 4)
+    extra = hook.init(jax.random.PRNGKey(0))
+    hooked = extra.replace(state=extra.state.replace(
+        env_task=tried.env_task, task_successes=tried.task_successes, task_episodes=tried.task_episodes))
+    np.testing.assert_array_equal(hook.explore(hooked), [False, False, False, False])
     t1 = C.compile_tables(task1, cfg)
     s1 = C.init_state(t1, cfg, 4)
     assert not np.any(np.asarray(C.explore_mask(t1, s1, 3)))
