@@ -341,7 +341,7 @@ def main(argv=None) -> int:
                         "run stops cleanly at a chunk end")
     sac_run.add_training_arguments(p)
     from mjxassembly.runs import (add_approach_arguments, add_keep_top_argument,
-                                  add_ur1_setback_argument)
+                                  add_ur1_setback_argument, count)
 
     add_approach_arguments(p)
     add_ur1_setback_argument(p)
@@ -352,7 +352,7 @@ def main(argv=None) -> int:
                         "curriculum the last N of the current stage, N <= its 1,000-episode window)")
     from mjxassembly.curriculum import CurriculumConfig
 
-    p.add_argument("--new-task-explore-episodes", type=int, metavar="N",
+    p.add_argument("--new-task-explore-episodes", type=count, metavar="N",
                    default=CurriculumConfig.new_task_explore_episodes,
                    help="a top task entering after the first stage (Task 2's ramp) stops exploring "
                         "after N of its episodes even without its 10 successes "
@@ -373,8 +373,6 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.final_eval < 0:
         p.error(f"--final-eval must be >= 0 episodes, got {args.final_eval}")
-    if args.new_task_explore_episodes < 0:
-        p.error(f"--new-task-explore-episodes must be >= 0, got {args.new_task_explore_episodes}")
 
     window = CurriculumConfig().window  # the stage window the LR rule reads with the curriculum
     if args.no_curriculum and args.lr_window < 1:

@@ -101,16 +101,18 @@ def non_negative(text: str) -> float:
     return value
 
 
-def add_keep_top_argument(parser, directory: str) -> None:
-    """Add ``--keep-top K`` (`best_policy_keeper`'s ``top``; its dirs under ``directory``)."""
+def count(text: str) -> int:
+    """``argparse`` type of an integer >= 0 (a number of actors kept, of episodes)."""
     import argparse
 
-    def count(text: str) -> int:
-        value = int(text)
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-        return value
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
 
+
+def add_keep_top_argument(parser, directory: str) -> None:
+    """Add ``--keep-top K`` (`best_policy_keeper`'s ``top``; its dirs under ``directory``)."""
     parser.add_argument("--keep-top", type=count, default=0, metavar="K",
                         help="also keep the actors of the K chunks with the best final-stage "
                              f"score, as policy dirs {directory}/step_<env step>/, to pick among "

@@ -149,7 +149,7 @@ def test_lr_window_flag_sets_the_lr_rules_window(capsys):
         assert "--lr-window must be 1-1000 episodes" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         curriculum_task1.main(["--new-task-explore-episodes", "-1", "--quick"])
-    assert "--new-task-explore-episodes must be >= 0, got -1" in capsys.readouterr().err
+    assert "--new-task-explore-episodes: must be an integer >= 0, got -1" in capsys.readouterr().err
 
 
 def test_keep_best_score_of_a_no_curriculum_run():
