@@ -5,7 +5,8 @@ reward_versions.py).
   400 x 300, tau 0.02, batch 256, 100-step terminal limit; temperature 0.1), with the run
   length rounded up to whole chunks so every chunk runs one compiled program.
 - :func:`precompile`: compile the training chunk and the evaluation before the clock of a
-  wall-time budget starts, and report the seconds it took.
+  wall-time budget starts (on a GPU the evaluation's XLA compile overlaps the first chunks),
+  and report the seconds it took.
 - :class:`Recorder`: the ``progress_fn`` of a run: CSV row per chunk with the wall seconds
   since the run began, and a clean stop before a chunk would end past the wall budget.
 - :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
@@ -83,19 +84,26 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     )
 
 
-def precompile(env, config, hook, key) -> float:
+def precompile(env, config, hook, key, background_evaluation: bool | None = None) -> float:
     """Compile the chunk program and the evaluation that ``sac.train(env, config, hook=hook)``
-    will use (the trainer cache shares them), so a wall budget counts training only.
-    Returns the seconds spent (initial state, compile, one evaluation)."""
+    will use (the trainer cache shares them), so the training's clock starts with them built.
+
+    ``background_evaluation`` (None: on a GPU): the evaluation's XLA compile runs on a thread
+    while training starts, out of the way of the chunk compile and the first chunks; the first
+    evaluation waits for it (`Trainer.compile_evaluate`). On the CPU the `c` engine trains on
+    every core, so there it is compiled before training. Returns the seconds spent here (the
+    initial state, the chunk's compile and the evaluation's lowering, or its compile too)."""
     import jax
 
     from mjxassembly.sac.train import get_trainer
 
+    if background_evaluation is None:
+        background_evaluation = jax.default_backend() != "cpu"
     t0 = time.perf_counter()
     trainer = get_trainer(env, config, hook)
     state = trainer.init(key)
     trainer.compile_chunk(state, config.epochs_per_chunk)
-    jax.block_until_ready(trainer.evaluate(state.actor_params, key, state.extra))
+    trainer.compile_evaluate(state.actor_params, key, state.extra, background=background_evaluation)
     del state
     return time.perf_counter() - t0
 

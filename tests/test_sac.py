@@ -1,6 +1,7 @@
 """SAC: losses by hand, the squashed log-density, the ring buffer, config validation, success
 tracking and the LR strategy, the NaN guard, and learning Pendulum-v1 on a CPU."""
 
+import concurrent.futures
 import dataclasses
 import math
 
@@ -22,7 +23,7 @@ from mjxassembly.sac import SACConfig, get_trainer, make_inference_fn, make_netw
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
 from mjxassembly.sac.networks import check_set_slice, squashed_gaussian_log_prob
-from mjxassembly.sac.train import EpisodeWindow, NonFiniteError, scan_while_alive
+from mjxassembly.sac.train import EpisodeWindow, NonFiniteError, Trainer, scan_while_alive
 
 LOG_N0 = -0.5 * math.log(2 * math.pi)  # log N(0; 0, 1) = -0.9189385
 
@@ -331,6 +332,31 @@ def test_training_chunk_keeps_the_buffer_in_place():
         state, _ = trainer.run_chunk(state, 10)
     assert state.buffer.data.obs.unsafe_buffer_pointer() == pointer
     assert int(state.buffer.size) == 40 and int(state.epoch) == 20
+
+
+def test_evaluation_compiled_in_the_background_equals_the_jitted_one():
+    # sac_run.precompile on a GPU: the evaluation is lowered, then XLA-compiled on a thread
+    # while training starts; evaluate() waits for it and runs that executable.
+    config = SACConfig(num_envs=2, num_timesteps=1000, batch_size=8, hidden_sizes=(8,),
+                       buffer_size=1000, learning_starts=10, episode_length=30, num_eval_envs=3)
+    trainer = Trainer(PENDULUM, config)  # not the cached one: its evaluate stays untouched
+    state = trainer.init(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(5)
+    expected = jax.device_get(trainer._evaluate_jit(state.actor_params, key, state.extra))
+    traced = trainer._evaluate_jit._cache_size()
+    trainer.compile_evaluate(state.actor_params, key, state.extra, background=True)
+    assert isinstance(trainer._evaluate_compiled, concurrent.futures.Future)
+    got = jax.device_get(trainer.evaluate(state.actor_params, key, state.extra))
+    assert not isinstance(trainer._evaluate_compiled, concurrent.futures.Future)
+    assert trainer._evaluate_jit._cache_size() == traced  # the executable ran, not the jit
+    assert got.keys() == expected.keys() and expected["eval/episode_length"] == 30
+    for name in expected:
+        np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
+    # arguments it was not compiled for (a typed key of the same bits) go to the jitted function
+    typed = jax.device_get(trainer.evaluate(state.actor_params, jax.random.wrap_key_data(key), state.extra))
+    assert trainer._evaluate_jit._cache_size() == traced + 1
+    for name in expected:
+        np.testing.assert_array_equal(typed[name], expected[name], err_msg=name)
 
 
 def test_buffer_samples_uniformly_from_valid_rows():

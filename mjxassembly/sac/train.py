@@ -39,6 +39,7 @@ one-device result up to the summation order of the batch reductions. ``num_envs`
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import logging
@@ -522,8 +523,9 @@ class Trainer:
 
     Use `train` unless you need the pieces: ``init(key) -> TrainingState``,
     ``run_chunk(state, n) -> (state, metrics)`` (donates ``state``),
-    ``evaluate(actor_params, key, extra=()) -> metrics``, ``place(state)`` (lay a state, e.g.
-    a restored one, out over this trainer's devices).
+    ``evaluate(actor_params, key, extra=()) -> metrics`` (ahead of time by
+    ``compile_evaluate``, optionally on a thread), ``place(state)`` (lay a state, e.g. a
+    restored one, out over this trainer's devices).
 
     Args:
         env, config, hook: as for `train`.
@@ -578,7 +580,8 @@ class Trainer:
         self.state_sharding = self._state_sharding()
         self.init = jax.jit(self._init, out_shardings=self.state_sharding)
         self._compiled: dict[int, Any] = {}
-        self.evaluate = jax.jit(self._evaluate, out_shardings=sharding.replicated(self.mesh))
+        self._evaluate_jit = jax.jit(self._evaluate, out_shardings=sharding.replicated(self.mesh))
+        self._evaluate_compiled: Any = None  # from compile_evaluate: the executable, or its future
         split, whole = P(sharding.DATA_AXIS), P()
         rows = replay.ReplayBuffer(data=split, write=whole, size=whole)
         shape = (config.grad_updates_per_step, config.batch_size)
@@ -890,6 +893,37 @@ class Trainer:
         return self._compiled[n]
 
     # ----- evaluation ------------------------------------------------------------------------
+
+    def evaluate(self, actor_params: Params, key: jax.Array, extra: Any = ()) -> dict:
+        """Metrics of the deterministic policy on fresh episodes (see `_evaluate`), by the
+        executable of `compile_evaluate` where the arguments match the ones it was compiled
+        for (waiting for a compile still running), by the jitted function otherwise."""
+        compiled = self._evaluate_compiled
+        if isinstance(compiled, concurrent.futures.Future):
+            compiled = self._evaluate_compiled = compiled.result()
+        if compiled is not None:
+            try:
+                return compiled(actor_params, key, extra)
+            except (TypeError, ValueError):  # other shapes or layouts than it was compiled for
+                pass
+        return self._evaluate_jit(actor_params, key, extra)
+
+    def compile_evaluate(self, actor_params: Params, key: jax.Array, extra: Any = (),
+                         background: bool = False) -> None:
+        """Ahead-of-time compile `evaluate` for arguments shaped like these.
+
+        The lowering (tracing) runs here. With ``background`` the XLA compile runs on a thread
+        of its own and this returns once lowered, so training can start while the evaluation
+        compiles (XLA compiles outside the GIL; on a GPU the host is otherwise idle during a
+        chunk); the first `evaluate` waits for it. Nothing runs on that thread but the compile.
+        """
+        lowered = self._evaluate_jit.lower(actor_params, key, extra)
+        if not background:
+            self._evaluate_compiled = lowered.compile()
+            return
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sac-evaluate-compile")
+        self._evaluate_compiled = pool.submit(lowered.compile)
+        pool.shutdown(wait=False)  # the thread ends with the compile
 
     def _hook(self, name: str):
         """The hook's method ``name``, or `EpisodeHook`'s default for a hook (duck-typed, e.g.
