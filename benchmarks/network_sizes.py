@@ -119,8 +119,8 @@ def run_size(size: str, seeds, args, deadline) -> dict:
             grad_updates=args.grad_updates, buffer_size=args.buffer_size, network=args.network,
             scripted_fraction=args.scripted_explore)
         key = jax.random.PRNGKey(seed)
-        if compile_s is None:
-            compile_s = sac_run.precompile(env, config, hook, key)
+        if compile_s is None:  # the evaluation compiled too: minutes to 30 % must not wait for it
+            compile_s = sac_run.precompile(env, config, hook, key, background_evaluation=False)
         policy_from = config.learning_starts if config.scripted_fraction > 0 else None
         stop = ((lambda rows: reach(rows, policy_from=policy_from)["episodes_to_30"] is not None)
                 if args.stop_at_30 else None)

@@ -86,13 +86,16 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
 
 def precompile(env, config, hook, key, background_evaluation: bool | None = None) -> float:
     """Compile the chunk program and the evaluation that ``sac.train(env, config, hook=hook)``
-    will use (the trainer cache shares them), so the training's clock starts with them built.
+    will use (the trainer cache shares them) before the training's clock starts.
 
-    ``background_evaluation`` (None: on a GPU): the evaluation's XLA compile runs on a thread
-    while training starts, out of the way of the chunk compile and the first chunks; the first
-    evaluation waits for it (`Trainer.compile_evaluate`). On the CPU the `c` engine trains on
-    every core, so there it is compiled before training. Returns the seconds spent here (the
-    initial state, the chunk's compile and the evaluation's lowering, or its compile too)."""
+    ``background_evaluation`` (None: on a GPU): only lower the evaluation here and leave its
+    XLA compile to a thread while training starts; the first evaluation waits for it
+    (`Trainer.compile_evaluate`). On the CPU the `c` engine trains on every core, so there it
+    is compiled here. Pass False where the training time itself is the result:
+    network_sizes.py's minutes to 30 %, whose first evaluation comes a tenth into the run, on
+    a GPU possibly before that compile ends. Returns the seconds spent here (the initial
+    state, the chunk's compile, the evaluation's lowering and, unless in the background, its
+    compile)."""
     import jax
 
     from mjxassembly.sac.train import get_trainer
