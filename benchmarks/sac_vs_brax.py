@@ -384,6 +384,9 @@ def main(argv=None):
             r = runs[side][-1]  # progress, so a run cut short still tells what it measured
             print(f"[{side} run {repeat + 1}/{args.repeats}] {r['steps_per_second']:.0f} env steps/s, "
                   f"final eval {r['final_eval_return']:.1f}", file=sys.stderr, flush=True)
+            if args.out:  # the runs so far, for a job killed before the last one ends
+                with open(args.out, "w") as f:
+                    json.dump({**results, "partial_runs": runs}, f, indent=2)
     summarize(results, runs)
     if args.trace:
         results["trace"] = _trace_report(env, episode_length, args, sides)
