@@ -12,6 +12,8 @@ The run dir gets config.json, metrics.csv, TensorBoard logs (tb/), Orbax checkpo
 reward, actor and critic loss) as PNGs. The physics engine follows the device (MJX on a GPU,
 MuJoCo C on a CPU) unless --engine says otherwise. Ctrl-C or SIGTERM ends a run after the chunk
 in progress with a checkpoint; --resume continues it exactly as if it had never stopped.
+On a GPU the compiled programs are kept in ~/.cache/mjxassembly/jax (--compile-cache), so a
+resume or a second run of the same settings reuses them instead of compiling again.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from pathlib import Path
 
 import jax
 
-from mjxassembly import report, sharding
+from mjxassembly import report, runs, sharding
 from mjxassembly.sac import SACConfig, presets, train
 from mjxassembly.sac.train import SPLIT_FIELDS
 
@@ -37,7 +39,8 @@ FORK_FLAGS = ("reward", "shaping_target", "singularity_penalty", "approach_penal
 """Flags a ``--fork`` may change: the installation reward's, which leave the training state's
 structure (networks, buffer, env states) as it is."""
 
-_FORK_OWN = {"fork", "fork_step", "run_dir", "steps", "devices", "no_plots"}
+_FORK_OWN = {"fork", "fork_step", "run_dir", "steps", "devices", "no_plots",
+             "compile_cache"}
 """Flags of the fork itself, not of the run it continues."""
 
 
@@ -100,7 +103,8 @@ def fork_run(source: Path, run_dir: Path, step: int | None, overrides: dict) -> 
 
 
 def _parser() -> argparse.ArgumentParser:
-    from mjxassembly.runs import (add_approach_arguments, add_keep_top_argument,
+    from mjxassembly.runs import (add_approach_arguments, add_compile_cache_argument,
+                                  add_keep_top_argument,
                                   add_ur1_setback_argument, non_negative)
 
     p = argparse.ArgumentParser(
@@ -188,6 +192,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="devices to split envs, replay buffer and minibatches over (default: "
                         "the most of those JAX sees that split --num-envs, --batch-size and "
                         "--buffer-size evenly)")
+    add_compile_cache_argument(p)
     return p
 
 
@@ -333,6 +338,9 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     logging.getLogger("absl").setLevel(logging.WARNING)  # Orbax's per-save chatter
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"
+    # this machine's choice, not the run's: a resumed or forked run does not take it from there
+    compile_cache = args.compile_cache
+    runs.use_compile_cache(runs.default_compile_cache() if compile_cache is None else compile_cache)
     if args.fork is not None:
         if args.resume is not None or args.run_dir is None:
             raise SystemExit("--fork needs --run-dir NEW (a new dir) and no --resume")
@@ -357,7 +365,8 @@ def main(argv=None) -> int:
         defaults = vars(_parser().parse_args([]))
         # Flags an older run did not have take the values it trained with, not today's defaults.
         args = argparse.Namespace(**{**defaults, **upgrade_args(saved["args"]), "steps": steps,
-                                     "resume": str(run_dir), "devices": devices})
+                                     "resume": str(run_dir), "devices": devices,
+                                     "compile_cache": compile_cache})
         try:
             sac = SACConfig(**{**upgrade_sac(saved["sac"], f"--resume {run_dir}"),
                                "num_timesteps": steps})

@@ -143,6 +143,51 @@ def add_approach_arguments(parser, evaluation: bool = False) -> None:
              "InstallationConfig.approach_angular_limit)")
 
 
+DEFAULT_COMPILE_CACHE = "~/.cache/mjxassembly/jax"
+"""Where ``train.py`` keeps compiled programs on a GPU unless told otherwise."""
+
+
+def add_compile_cache_argument(parser) -> None:
+    """``--compile-cache DIR|off`` (``train.py``; read by `use_compile_cache`)."""
+    parser.add_argument(
+        "--compile-cache", metavar="DIR",
+        help="keep XLA's compiled programs in DIR (JAX's persistent compilation cache), so a "
+             "second run or a --resume of the same settings reuses them instead of compiling "
+             "again (the installation env compiles for 1.5-3 minutes on a GPU); 'off' to "
+             "compile afresh. Default: "
+             f"{DEFAULT_COMPILE_CACHE} on a GPU, off on the CPU, where JAX does not cache the "
+             "`c` engine's programs (they call back into MuJoCo C); a JAX_COMPILATION_CACHE_DIR "
+             "set in the environment is used as it is")
+
+
+def use_compile_cache(directory: str | Path | None) -> str | None:
+    """Point JAX's persistent compilation cache at ``directory`` (``~`` expanded, created);
+    None or ``"off"``: leave JAX's setting alone. Takes effect for the programs compiled after
+    the call, also in a process that compiled before (the cache is re-initialised). Programs
+    that compile in under JAX's ``jax_persistent_cache_min_compile_time_secs`` (1 s) or call
+    back into Python (the `c` engine) are not stored. Returns the directory used, or None."""
+    if directory is None or str(directory) == "off":
+        return None
+    from jax.experimental.compilation_cache import compilation_cache
+
+    path = Path(directory).expanduser()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise SystemExit(f"--compile-cache {directory}: cannot create it ({err})") from None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    compilation_cache.reset_cache()
+    return str(path)
+
+
+def default_compile_cache() -> str | None:
+    """`DEFAULT_COMPILE_CACHE` on a GPU, None (no cache) on the CPU or where the environment
+    already chose one (``JAX_COMPILATION_CACHE_DIR``)."""
+    if jax.config.jax_compilation_cache_dir or jax.default_backend() != "gpu":
+        return None
+    return DEFAULT_COMPILE_CACHE
+
+
 def installation_env(args: Mapping[str, Any], engine: str | None = None,
                      changes: Mapping[str, Any] | None = None):
     """The `InstallationEnv` of a run's flags (``train.py``'s, as saved in ``config.json``

@@ -28,6 +28,47 @@ def pendulum_run(tmp_path_factory):
     return run_dir
 
 
+def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_first(tmp_path):
+    import jax.monitoring
+    from jax.experimental.compilation_cache import compilation_cache
+
+    hits = []
+    jax.monitoring.register_event_listener(
+        lambda name, **_: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None)
+    jax.jit(lambda x: x + 1)(jnp.ones(3)).block_until_ready()  # the process compiled before
+    threshold = jax.config.jax_persistent_cache_min_compile_time_secs
+    try:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # tiny programs too
+        assert runs.use_compile_cache("off") is None and jax.config.jax_compilation_cache_dir is None
+        runs.use_compile_cache(tmp_path / "earlier")  # a cache in use before: the new dir wins
+        jax.jit(lambda x: x * 3)(jnp.ones(3)).block_until_ready()
+        assert any((tmp_path / "earlier").iterdir())
+        cache = tmp_path / "nested" / "cache"
+        assert runs.use_compile_cache(cache) == str(cache) and cache.is_dir()
+
+        def f(x):
+            return jnp.cos(x) @ x.T + 2.0
+
+        x = jnp.arange(12.0).reshape(3, 4)
+        first = np.asarray(jax.jit(f)(x))
+        assert any(cache.iterdir()), "nothing was written to the cache"
+        jax.clear_caches()  # as a new process: the program must come from the dir
+        np.testing.assert_array_equal(np.asarray(jax.jit(f)(x)), first)
+        assert hits, "the second compile did not read the cache"
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", threshold)
+        jax.config.update("jax_compilation_cache_dir", None)
+        compilation_cache.reset_cache()
+    assert runs.default_compile_cache() is None  # on the CPU (the GPU default: ~/.cache)
+    # train.py points the cache first, before it builds or compiles anything
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    with pytest.raises(SystemExit, match=f"--compile-cache {blocked}/c: cannot create it"):
+        train_script.main(["--env", "pendulum", "--compile-cache", str(blocked / "c"),
+                           "--run-dir", str(tmp_path / "run")])
+    assert not (tmp_path / "run").exists()
+
+
 def test_upgrade_args_reads_flags_of_older_runs_as_they_trained():
     old = {"reward": "r3", "shuffle_connectors": "off"}
     assert runs.upgrade_args(old) == {"reward": "r3", "shaping_target": "nearest",
