@@ -156,28 +156,31 @@ def add_compile_cache_argument(parser) -> None:
              "again (the installation env compiles for 1.5-3 minutes on a GPU); 'off' to "
              "compile afresh. Default: "
              f"{DEFAULT_COMPILE_CACHE} on a GPU, off on the CPU, where JAX does not cache the "
-             "`c` engine's programs (they call back into MuJoCo C); a JAX_COMPILATION_CACHE_DIR "
-             "set in the environment is used as it is")
+             "`c` engine's programs (they call back into MuJoCo C); without the flag, a "
+             "JAX_COMPILATION_CACHE_DIR set in the environment is used as it is")
 
 
 def use_compile_cache(directory: str | Path | None) -> str | None:
     """Point JAX's persistent compilation cache at ``directory`` (``~`` expanded, created);
-    None or ``"off"``: leave JAX's setting alone. Takes effect for the programs compiled after
-    the call, also in a process that compiled before (the cache is re-initialised). Programs
-    that compile in under JAX's ``jax_persistent_cache_min_compile_time_secs`` (1 s) or call
-    back into Python (the `c` engine) are not stored. Returns the directory used, or None."""
-    if directory is None or str(directory) == "off":
+    ``"off"``: no cache, also where ``JAX_COMPILATION_CACHE_DIR`` set one; None: leave JAX's
+    setting alone. Takes effect for the programs compiled after the call, also in a process that
+    compiled before (the cache is re-initialised). Programs that compile in under JAX's
+    ``jax_persistent_cache_min_compile_time_secs`` (1 s) or call back into Python (the `c`
+    engine) are not stored. Returns the directory used, or None."""
+    if directory is None:
         return None
     from jax.experimental.compilation_cache import compilation_cache
 
-    path = Path(directory).expanduser()
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise SystemExit(f"--compile-cache {directory}: cannot create it ({err})") from None
-    jax.config.update("jax_compilation_cache_dir", str(path))
+    path = None
+    if str(directory) != "off":
+        path = Path(directory).expanduser()
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise SystemExit(f"--compile-cache {directory}: cannot create it ({err})") from None
+    jax.config.update("jax_compilation_cache_dir", None if path is None else str(path))
     compilation_cache.reset_cache()
-    return str(path)
+    return None if path is None else str(path)
 
 
 def default_compile_cache() -> str | None:

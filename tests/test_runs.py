@@ -39,10 +39,11 @@ def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_f
     threshold = jax.config.jax_persistent_cache_min_compile_time_secs
     try:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # tiny programs too
-        assert runs.use_compile_cache("off") is None and jax.config.jax_compilation_cache_dir is None
         runs.use_compile_cache(tmp_path / "earlier")  # a cache in use before: the new dir wins
         jax.jit(lambda x: x * 3)(jnp.ones(3)).block_until_ready()
         assert any((tmp_path / "earlier").iterdir())
+        assert runs.use_compile_cache(None) is None and jax.config.jax_compilation_cache_dir
+        assert runs.use_compile_cache("off") is None and jax.config.jax_compilation_cache_dir is None
         cache = tmp_path / "nested" / "cache"
         assert runs.use_compile_cache(cache) == str(cache) and cache.is_dir()
 
@@ -52,9 +53,10 @@ def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_f
         x = jnp.arange(12.0).reshape(3, 4)
         first = np.asarray(jax.jit(f)(x))
         assert any(cache.iterdir()), "nothing was written to the cache"
+        before = len(hits)
         jax.clear_caches()  # as a new process: the program must come from the dir
         np.testing.assert_array_equal(np.asarray(jax.jit(f)(x)), first)
-        assert hits, "the second compile did not read the cache"
+        assert len(hits) > before, "the second compile did not read the cache"
     finally:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", threshold)
         jax.config.update("jax_compilation_cache_dir", None)
