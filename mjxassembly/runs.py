@@ -160,13 +160,18 @@ def add_compile_cache_argument(parser) -> None:
              "JAX_COMPILATION_CACHE_DIR set in the environment is used as it is")
 
 
-def use_compile_cache(directory: str | Path | None) -> str | None:
+def use_compile_cache(directory: str | Path | None, required: bool = True) -> str | None:
     """Point JAX's persistent compilation cache at ``directory`` (``~`` expanded, created);
     ``"off"``: no cache, also where ``JAX_COMPILATION_CACHE_DIR`` set one; None: leave JAX's
     setting alone. Takes effect for the programs compiled after the call, also in a process that
     compiled before (the cache is re-initialised). Programs that compile in under JAX's
     ``jax_persistent_cache_min_compile_time_secs`` (1 s) or call back into Python (the `c`
-    engine) are not stored. Returns the directory used, or None."""
+    engine) are not stored. Returns the directory used, or None.
+
+    Raises:
+        SystemExit: ``directory`` cannot be created and ``required`` (a default dir that
+            cannot be, e.g. under a read-only home, only logs a warning and leaves the cache
+            off)."""
     if directory is None:
         return None
     from jax.experimental.compilation_cache import compilation_cache
@@ -177,7 +182,13 @@ def use_compile_cache(directory: str | Path | None) -> str | None:
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise SystemExit(f"--compile-cache {directory}: cannot create it ({err})") from None
+            if required:
+                raise SystemExit(f"--compile-cache {directory}: cannot create it ({err})") from None
+            import logging
+
+            logging.getLogger(__name__).warning(
+                "no compile cache: cannot create %s (%s); pass --compile-cache DIR", path, err)
+            path = None
     jax.config.update("jax_compilation_cache_dir", None if path is None else str(path))
     compilation_cache.reset_cache()
     return None if path is None else str(path)

@@ -62,9 +62,12 @@ def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_f
         jax.config.update("jax_compilation_cache_dir", None)
         compilation_cache.reset_cache()
     assert runs.default_compile_cache() is None  # on the CPU (the GPU default: ~/.cache)
-    # train.py points the cache first, before it builds or compiles anything
     blocked = tmp_path / "a_file"
     blocked.write_text("")
+    # a default dir that cannot be created (a read-only home) leaves the cache off, no stop
+    assert runs.use_compile_cache(blocked / "c", required=False) is None
+    assert jax.config.jax_compilation_cache_dir is None
+    # train.py points the cache first, before it builds or compiles anything
     with pytest.raises(SystemExit, match=f"--compile-cache {blocked}/c: cannot create it"):
         train_script.main(["--env", "pendulum", "--compile-cache", str(blocked / "c"),
                            "--run-dir", str(tmp_path / "run")])
