@@ -340,10 +340,7 @@ def main(argv=None) -> int:
     device = "gpu" if jax.default_backend() == "gpu" else "cpu"
     # this machine's choice, not the run's: a resumed or forked run does not take it from there
     compile_cache = args.compile_cache
-    if compile_cache is None:  # the default: one that cannot be created only warns
-        runs.use_compile_cache(runs.default_compile_cache(), required=False)
-    else:
-        runs.use_compile_cache(compile_cache)
+    runs.use_compile_cache(compile_cache)
     if args.fork is not None:
         if args.resume is not None or args.run_dir is None:
             raise SystemExit("--fork needs --run-dir NEW (a new dir) and no --resume")

@@ -160,20 +160,23 @@ def add_compile_cache_argument(parser) -> None:
              "JAX_COMPILATION_CACHE_DIR set in the environment is used as it is")
 
 
-def use_compile_cache(directory: str | Path | None, required: bool = True) -> str | None:
+def use_compile_cache(directory: str | Path | None = None) -> str | None:
     """Point JAX's persistent compilation cache at ``directory`` (``~`` expanded, created);
-    ``"off"``: no cache, also where ``JAX_COMPILATION_CACHE_DIR`` set one; None: leave JAX's
-    setting alone. Takes effect for the programs compiled after the call, also in a process that
-    compiled before (the cache is re-initialised). Programs that compile in under JAX's
+    ``"off"``: no cache, also where ``JAX_COMPILATION_CACHE_DIR`` set one; None: the default,
+    `DEFAULT_COMPILE_CACHE` on a GPU unless the environment chose one, JAX's setting left
+    alone otherwise. Takes effect for the programs compiled after the call, also in a process
+    that compiled before (the cache is re-initialised). Programs that compile in under JAX's
     ``jax_persistent_cache_min_compile_time_secs`` (1 s) or call back into Python (the `c`
     engine) are not stored. Returns the directory used, or None.
 
     Raises:
-        SystemExit: ``directory`` cannot be created and ``required`` (a default dir that
-            cannot be, e.g. under a read-only home, only logs a warning and leaves the cache
-            off)."""
+        SystemExit: a ``directory`` given cannot be created. The default dir that cannot be
+            (e.g. under a read-only home) only logs a warning and leaves the cache off."""
+    required = directory is not None
     if directory is None:
-        return None
+        directory = _default_compile_cache()
+        if directory is None:
+            return None
     from jax.experimental.compilation_cache import compilation_cache
 
     path = None
@@ -194,7 +197,7 @@ def use_compile_cache(directory: str | Path | None, required: bool = True) -> st
     return None if path is None else str(path)
 
 
-def default_compile_cache() -> str | None:
+def _default_compile_cache() -> str | None:
     """`DEFAULT_COMPILE_CACHE` on a GPU, None (no cache) on the CPU or where the environment
     already chose one (``JAX_COMPILATION_CACHE_DIR``)."""
     if jax.config.jax_compilation_cache_dir or jax.default_backend() != "gpu":

@@ -28,7 +28,8 @@ def pendulum_run(tmp_path_factory):
     return run_dir
 
 
-def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_first(tmp_path):
+def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_first(tmp_path,
+                                                                                      monkeypatch):
     import jax.monitoring
     from jax.experimental.compilation_cache import compilation_cache
 
@@ -42,7 +43,7 @@ def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_f
         runs.use_compile_cache(tmp_path / "earlier")  # a cache in use before: the new dir wins
         jax.jit(lambda x: x * 3)(jnp.ones(3)).block_until_ready()
         assert any((tmp_path / "earlier").iterdir())
-        assert runs.use_compile_cache(None) is None and jax.config.jax_compilation_cache_dir
+        assert runs.use_compile_cache(None) is None and jax.config.jax_compilation_cache_dir  # CPU
         assert runs.use_compile_cache("off") is None and jax.config.jax_compilation_cache_dir is None
         cache = tmp_path / "nested" / "cache"
         assert runs.use_compile_cache(cache) == str(cache) and cache.is_dir()
@@ -61,12 +62,14 @@ def test_compile_cache_keeps_programs_for_a_later_compile_and_train_py_sets_it_f
         jax.config.update("jax_persistent_cache_min_compile_time_secs", threshold)
         jax.config.update("jax_compilation_cache_dir", None)
         compilation_cache.reset_cache()
-    assert runs.default_compile_cache() is None  # on the CPU (the GPU default: ~/.cache)
+    assert runs._default_compile_cache() is None  # on the CPU (the GPU default: ~/.cache)
     blocked = tmp_path / "a_file"
     blocked.write_text("")
     # a default dir that cannot be created (a read-only home) leaves the cache off, no stop
-    assert runs.use_compile_cache(blocked / "c", required=False) is None
+    monkeypatch.setattr(runs, "_default_compile_cache", lambda: str(blocked / "c"))
+    assert runs.use_compile_cache(None) is None
     assert jax.config.jax_compilation_cache_dir is None
+    monkeypatch.undo()
     # train.py points the cache first, before it builds or compiles anything
     with pytest.raises(SystemExit, match=f"--compile-cache {blocked}/c: cannot create it"):
         train_script.main(["--env", "pendulum", "--compile-cache", str(blocked / "c"),
