@@ -299,8 +299,10 @@ def summarize(results: dict, runs: dict) -> dict:
 
 def merge(paths) -> dict:
     """Pool the runs of result files (``--out`` JSONs, e.g. an ``--only ours`` and an ``--only
-    brax`` call on one warm machine) into one comparison. The files must share the env, the
-    settings (all but `SIDE_FREE`) and the device; ``ValueError`` names the first that does not."""
+    brax`` call on one warm machine) into one comparison. A file whose job was killed before
+    its last run (it holds only ``partial_runs``) gives the runs it finished. The files must
+    share the env, the settings (all but `SIDE_FREE`) and the device; ``ValueError`` names the
+    first that does not."""
     loaded = []
     for path in paths:
         with open(path) as f:
@@ -314,8 +316,8 @@ def merge(paths) -> dict:
             diff = sorted(k for k in set(mine[0]) | set(theirs[0]) if mine[0].get(k) != theirs[0].get(k))
             raise ValueError(f"{path} was not run like {first_path}: "
                              + (f"settings {diff} differ" if diff else f"device {mine[1]!r} vs {theirs[1]!r}"))
-        for side in ("ours", "brax"):
-            side_runs = r.get(side, {}).get("runs", [])
+        for side in ("ours", "brax"):  # a file of a job killed mid-way has only partial_runs
+            side_runs = r.get(side, {}).get("runs") or r.get("partial_runs", {}).get(side, [])
             if side == "ours" and any("steps_per_second_all_chunks" not in x for x in side_runs):
                 raise ValueError(f"{path}: ours was timed over all chunks, prefill epochs included "
                                  "(the script before 2026-12-24), so it does not compare with "

@@ -48,6 +48,23 @@ def test_merge_pools_one_side_calls_into_one_comparison(tmp_path, capsys):
     assert "1.22x by best steps/s, 1.24x by medians, 1.50x by CPU time" in capsys.readouterr().out
 
 
+def test_merge_takes_the_finished_runs_of_a_file_cut_short(tmp_path):
+    # a --repeats 2 job killed during Brax's first run: its file holds only partial_runs
+    cut = tmp_path / "cut.json"
+    cut.write_text(json.dumps({"benchmark": "sac_vs_brax", "env": "installation",
+                               "device": "gpu: NVIDIA H200",
+                               "settings": {**SETTINGS, "repeats": 2},
+                               "partial_runs": {"ours": [_run(10_493.0, 0.22, -61.9, 10_326.0)],
+                                                "brax": []}}))
+    brax = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)])
+    result = svb.merge([str(cut), brax])
+    assert result["ours"]["steps_per_second_best"] == 10_493.0
+    assert result["speedup_best_steps_per_second"] == pytest.approx(10_493 / 9_000)
+    alone = svb.merge([str(cut)])  # the cut file alone: ours summarised, no speed-up
+    assert alone["ours"]["steps_per_second_best"] == 10_493.0
+    assert "brax" not in alone and "speedup_best_steps_per_second" not in alone
+
+
 def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
     ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0, 12_000.0)])
     other = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], num_envs=128)
