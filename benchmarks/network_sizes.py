@@ -13,6 +13,17 @@ process and share one compiled program; each size compiles its own (about 95 s o
     python benchmarks/network_sizes.py --plot-only --out runs/netsizes
     python benchmarks/network_sizes.py --quick --out /tmp/netsizes   # CPU smoke test
 
+``--parallel N`` runs up to N (size, seed) runs at once, each in a process of its own on the
+one device (the issue's "seeds run in parallel"): on a GPU one training of 64 envs is bound by
+its host thread and leaves the GPU mostly idle, so several processes share it. Each child is
+this script with one size and one seed, writing to ``<out>/parallel/<size>_s<seed>/`` (its log
+in ``log.txt``); the parent merges what each wrote into ``<out>`` as it ends. The children get
+``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (unless set), so N of them fit one GPU's memory. Every
+child compiles its own program, and their minutes to 30 % are measured while sharing the device
+(each result records ``parallel``). On a 2-core CPU, run them one after another (the default).
+
+    python benchmarks/network_sizes.py --parallel 3 --seeds 0 1 2 --sizes 400x300 --steps 300000 --time-budget 540 --out runs/netsizes
+
 ``--time-budget`` (s from the script's start, compile included): a run stops cleanly at the
 last chunk that fits; later runs are skipped and reported as not run. Results merge into
 ``<out>/results.json`` across calls (one entry per size and seed). Writes
@@ -138,6 +149,99 @@ def run_size(size: str, seeds, args, deadline) -> dict:
     return results
 
 
+CHILD_OWN = ("sizes", "seeds", "out", "parallel", "plot_only", "quick", "time_budget", "help")
+"""Options `child_argv` sets itself (or drops) instead of passing the parent's on."""
+
+
+def child_argv(parser, args, size: str, seed: int, out: Path, budget: float | None) -> list[str]:
+    """The command line of a ``--parallel`` child: this script with one ``size`` and ``seed``,
+    output dir ``out``, the parent's other options as parsed (``--quick``'s settings spelled
+    out), and ``budget`` (s) as its ``--time-budget``, so it ends by the parent's deadline."""
+    import sys
+
+    argv = [sys.executable, str(Path(__file__).resolve()), "--sizes", size, "--seeds", str(seed),
+            "--out", str(out)]
+    if budget is not None:
+        argv += ["--time-budget", f"{budget:.3f}"]
+    for action in parser._actions:
+        if action.dest in CHILD_OWN or not action.option_strings:
+            continue
+        value = getattr(args, action.dest)
+        if value == action.default:
+            continue
+        flag = action.option_strings[-1]
+        if action.nargs == 0:  # store_true
+            argv.append(flag)
+        elif isinstance(value, (list, tuple)):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
+def run_parallel(parser, args, results: dict, deadline, results_path: Path, launch=None) -> dict:
+    """Run every (size, seed) of ``args`` as a child process (`child_argv`), up to
+    ``args.parallel`` at once, and merge each child's result into ``results`` (and
+    ``results_path``, after each) and its CSV into ``args.out`` as it ends. A child that fails
+    is reported with its log and the rest go on; runs not started by the deadline are reported
+    as not run. ``launch(argv, env, log)`` starts a child (default `subprocess.Popen`) and
+    returns an object with ``poll()``; tests pass their own. Returns ``results``."""
+    import os
+    import shutil
+    import subprocess
+
+    if launch is None:
+        launch = lambda argv, env, log: subprocess.Popen(argv, env=env, stdout=log,  # noqa: E731
+                                                         stderr=subprocess.STDOUT)
+    out = Path(args.out)
+    env = {**os.environ}
+    env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    pending = [(size, seed) for size in args.sizes for seed in args.seeds]
+    running: list = []
+    failed = []
+
+    def finish(size, seed, child_out, log, code):
+        log.close()
+        name = f"{size}_s{seed}"
+        saved = child_out / "results.json"
+        run = json.loads(saved.read_text()).get("runs", {}).get(size, {}).get(str(seed)) if saved.exists() else None
+        if code != 0 or run is None:
+            failed.append(name)
+            tail = (child_out / "log.txt").read_text().splitlines()[-15:]
+            print(f"{name}: child failed (exit {code}); {child_out / 'log.txt'} ends:\n  "
+                  + "\n  ".join(tail))
+            return
+        shutil.copyfile(child_out / f"{name}.csv", out / f"{name}.csv")
+        results.setdefault(size, {})[str(seed)] = {**run, "parallel": args.parallel}
+        results_path.write_text(json.dumps({"runs": results, "table": summarise(results)}, indent=2))
+        to30 = ("not reached" if run["episodes_to_30"] is None
+                else f"{run['episodes_to_30']:.0f} episodes / {run['minutes_to_30']:.2f} min")
+        print(f"{name}: 30 % {to30} ({len(pending) + len(running)} runs left)")
+
+    while pending or running:
+        while pending and len(running) < args.parallel:
+            size, seed = pending.pop(0)
+            left = None if deadline is None else deadline - time.perf_counter()
+            if left is not None and left <= 0:
+                print(f"{size} seed {seed}: not run (time budget)")
+                continue
+            child_out = out / "parallel" / f"{size}_s{seed}"
+            shutil.rmtree(child_out, ignore_errors=True)
+            child_out.mkdir(parents=True)
+            log = open(child_out / "log.txt", "w")
+            proc = launch(child_argv(parser, args, size, seed, child_out, left), env, log)
+            running.append((size, seed, child_out, log, proc))
+        time.sleep(0.2 if running else 0)
+        for job in list(running):
+            code = job[4].poll()
+            if code is not None:
+                running.remove(job)
+                finish(*job[:4], code)
+    if failed:
+        print(f"failed runs: {' '.join(failed)} (see their log.txt under {out / 'parallel'})")
+    return results
+
+
 def plot(out: Path, table: dict) -> Path:
     import matplotlib
 
@@ -175,8 +279,7 @@ def plot(out: Path, table: dict) -> Path:
     return path
 
 
-def main(argv=None) -> int:
-    t_script = time.perf_counter()
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", nargs="+", default=list(SIZES),
                    help=f"hidden widths, e.g. 400x300 (default: {' '.join(SIZES)})")
@@ -189,9 +292,18 @@ def main(argv=None) -> int:
     p.add_argument("--stop-at-30", action="store_true",
                    help="end each run at the first chunk that reaches 30 %% (what is measured), "
                         "so --steps only caps the runs that do not")
+    p.add_argument("--parallel", type=int, default=1, metavar="N",
+                   help="run up to N (size, seed) runs at once, one process each on the one "
+                        "device (default 1: one after another, in this process)")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from results.json and the CSVs")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 64x64 and 64x64x64, seeds 0 1, 400 steps, 4 envs, c engine")
+    return p
+
+
+def main(argv=None) -> int:
+    t_script = time.perf_counter()
+    p = build_parser()
     args = p.parse_args(argv)
     if args.quick:
         args.sizes, args.seeds, args.steps, args.num_envs, args.engine = ["64x64", "64x64x64"], [0, 1], 400, 4, "c"
@@ -203,13 +315,17 @@ def main(argv=None) -> int:
             p.error(str(e))
     if args.time_budget is not None and args.time_budget <= 0:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
+    if args.parallel < 1:
+        p.error(f"--parallel must be >= 1, got {args.parallel}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"
     saved = json.loads(results_path.read_text()) if results_path.exists() else {}
     results = saved.get("runs", {})
     deadline = t_script + args.time_budget if args.time_budget else None
-    if not args.plot_only:
+    if not args.plot_only and args.parallel > 1:
+        run_parallel(p, args, results, deadline, results_path)
+    elif not args.plot_only:
         for size in args.sizes:
             if deadline is not None and time.perf_counter() >= deadline:
                 print(f"{size}: not run (time budget)")

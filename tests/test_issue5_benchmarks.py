@@ -296,3 +296,67 @@ def test_reward_versions_finds_each_seeds_log_and_plots_them(tmp_path):
     plt.close(fig)
     assert reward_versions.plot(tmp_path) == tmp_path / "reward_versions.png"
     assert (tmp_path / "reward_versions.png").stat().st_size > 0
+
+
+def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_them(tmp_path):
+    import json
+    import sys
+    from pathlib import Path
+
+    p = network_sizes.build_parser()
+    args = p.parse_args(["--parallel", "2", "--sizes", "64x64", "256x256", "--seeds", "0", "1",
+                         "--steps", "400", "--num-envs", "4", "--engine", "c", "--stop-at-30",
+                         "--scripted-explore", "0.5", "--out", str(tmp_path)])
+    argv = network_sizes.child_argv(p, args, "64x64", 1, tmp_path / "c", 90.0)
+    assert argv[:2] == [sys.executable, str(Path(network_sizes.__file__).resolve())]
+    flags = argv[2:]
+    # the child's own size, seed, dir and budget; the parent's settings passed on, once each
+    assert flags[:8] == ["--sizes", "64x64", "--seeds", "1", "--out", str(tmp_path / "c"),
+                         "--time-budget", "90.000"]
+    rest = " ".join(flags[8:])
+    for opt in ("--steps 400", "--num-envs 4", "--engine c", "--stop-at-30", "--scripted-explore 0.5"):
+        assert opt in rest
+    assert "--parallel" not in flags and "--quick" not in flags and "--buffer-size" not in flags
+    assert network_sizes.build_parser().parse_args(flags).steps == 400  # the child parses it
+
+    started, alive = [], []
+
+    class Child:  # ends on its second poll: both slots are taken before any ends
+        def __init__(self, argv, fail):
+            self.polls, self.code = 0, (1 if fail else 0)
+            out = Path(argv[argv.index("--out") + 1])
+            size, seed = argv[argv.index("--sizes") + 1], argv[argv.index("--seeds") + 1]
+            if not fail:
+                run = {"episodes_to_30": 100.0 * (int(seed) + 1), "minutes_to_30": 1.0}
+                (out / "results.json").write_text(json.dumps({"runs": {size: {seed: run}}}))
+                (out / f"{size}_s{seed}.csv").write_text("step\n1\n")
+
+        def poll(self):
+            self.polls += 1
+            if self.polls < 2:
+                return None
+            if self in alive:
+                alive.remove(self)
+            return self.code
+
+    def launch(argv, env, log):
+        assert env["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false"
+        assert len(alive) < 2  # never more than --parallel at once
+        child = Child(argv, fail="256x256" in argv and argv[argv.index("--seeds") + 1] == "1")
+        started.append(argv)
+        alive.append(child)
+        log.write("trained\nTraceback: boom\n")
+        return child
+
+    results_path = tmp_path / "results.json"
+    results = network_sizes.run_parallel(p, args, {}, None, results_path, launch=launch)
+    assert len(started) == 4
+    assert set(results) == {"64x64", "256x256"}
+    assert set(results["64x64"]) == {"0", "1"} and set(results["256x256"]) == {"0"}  # s1 failed
+    assert results["64x64"]["1"] == {"episodes_to_30": 200.0, "minutes_to_30": 1.0, "parallel": 2}
+    assert (tmp_path / "64x64_s1.csv").read_text() == "step\n1\n"
+    saved = json.loads(results_path.read_text())
+    assert saved["table"]["64x64"]["episodes_to_30"] == pytest.approx((150.0, 70.7106781))
+    # a deadline already passed: nothing is started
+    assert network_sizes.run_parallel(p, args, {}, -1.0, results_path, launch=launch) == {}
+    assert len(started) == 4
