@@ -540,3 +540,18 @@ def test_by_start_splits_the_outcomes_by_what_the_start_asked():
                                      "causes": {}, "mean_length": 30.0, "by_start": runs._by_start(res)}}})
     assert "by target screw: 0 100.0% of 2, 1 50.0% of 2" in table
     assert "by UR5e-2 moves: no 100.0% of 2, yes 50.0% of 2" in table
+
+
+def test_the_shipped_task2_policy_fits_todays_env():
+    # policies/task2 (README there): a policy dir trained on a GPU and committed. If the env's
+    # observation or action changes, or the policy format does, this load is what breaks.
+    from script_modules import ROOT
+
+    run = runs.load_run(ROOT / "policies" / "task2", engine="c")
+    assert run.record["task"] == "task2" and run.stage_name(run.stage) == "11"
+    assert run.record["args"]["ur1_setback"] == 0.15 and len(run.record["soup_of"]) == 5
+    assert (run.env.observation_size, run.env.action_size) == (234, 6)
+    assert run.sac.hidden_sizes == (400, 300)
+    a = np.asarray(run.policy(jnp.linspace(-1.0, 1.0, 2 * 234).reshape(2, 234)))
+    assert a.shape == (2, 6) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0)
+    assert runs.resolve_stage(run, "final") == run.stage  # evaluate.py's default is its stage
