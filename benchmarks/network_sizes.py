@@ -14,8 +14,9 @@ process and share one compiled program; each size compiles its own (about 95 s o
     python benchmarks/network_sizes.py --quick --out /tmp/netsizes   # CPU smoke test
 
 ``--parallel N`` runs up to N (size, seed) runs at once, each in a process of its own on the
-one device (the issue's "seeds run in parallel"): on a GPU one training of 64 envs is bound by
-its host thread and leaves the GPU mostly idle, so several processes share it. Each child is
+one device (the issue's "seeds run in parallel"): a training of 64 envs keeps one host thread
+busy, so on a GPU host with many cores several of them can share the GPU (how much faster N
+runs finish that way there is not measured yet; RESULTS.md has the CPU's). Each child is
 this script with one size and one seed, writing to ``<out>/parallel/<size>_s<seed>/`` (its log
 in ``log.txt``); the parent merges what each wrote into ``<out>`` as it ends. The children get
 ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (unless set), so N of them fit one GPU's memory. Every
