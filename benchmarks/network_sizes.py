@@ -110,6 +110,18 @@ def summarise(results: dict) -> dict:
     return table
 
 
+def reach_text(run: dict) -> str:
+    """A run's 30 % crossing for the progress lines: episodes / minutes, or 'not reached'."""
+    if run["episodes_to_30"] is None:
+        return "not reached"
+    return f"{run['episodes_to_30']:.0f} episodes / {run['minutes_to_30']:.2f} min"
+
+
+def save_results(path: Path, results: dict) -> None:
+    """``results.json``: the runs per size and seed, and their `summarise` table."""
+    path.write_text(json.dumps({"runs": results, "table": summarise(results)}, indent=2))
+
+
 def run_size(size: str, seeds, args, deadline) -> dict:
     import jax
 
@@ -141,9 +153,7 @@ def run_size(size: str, seeds, args, deadline) -> dict:
         results[str(seed)] = {**reach(rows, policy_from=policy_from),
                               **sac_run.run_summary(rows, stopped, env, config, compile_s)}
         r = results[str(seed)]
-        to30 = ("not reached" if r["episodes_to_30"] is None
-                else f"{r['episodes_to_30']:.0f} episodes / {r['minutes_to_30']:.2f} min")
-        print(f"{size} seed {seed}: 30 % {to30}; {r['episodes']:.0f} episodes, "
+        print(f"{size} seed {seed}: 30 % {reach_text(r)}; {r['episodes']:.0f} episodes, "
               f"success {r['success_rate_last_100']:.3f}, {r['train_wall_seconds']:.0f} s "
               f"(compile {compile_s:.0f} s), {r['steps_per_second']:.0f} steps/s"
               + (" [time budget]" if stopped else ""))
@@ -214,10 +224,8 @@ def run_parallel(parser, args, results: dict, deadline, results_path: Path, laun
             return
         shutil.copyfile(child_out / f"{name}.csv", out / f"{name}.csv")
         results.setdefault(size, {})[str(seed)] = {**run, "parallel": args.parallel}
-        results_path.write_text(json.dumps({"runs": results, "table": summarise(results)}, indent=2))
-        to30 = ("not reached" if run["episodes_to_30"] is None
-                else f"{run['episodes_to_30']:.0f} episodes / {run['minutes_to_30']:.2f} min")
-        print(f"{name}: 30 % {to30} ({len(pending) + len(running)} runs left)")
+        save_results(results_path, results)
+        print(f"{name}: 30 % {reach_text(run)} ({len(pending) + len(running)} runs left)")
 
     while pending or running:
         while pending and len(running) < args.parallel:
@@ -332,8 +340,7 @@ def main(argv=None) -> int:
                 print(f"{size}: not run (time budget)")
                 continue
             results[size] = {**results.get(size, {}), **run_size(size, args.seeds, args, deadline)}
-            table = summarise(results)
-            results_path.write_text(json.dumps({"runs": results, "table": table}, indent=2))
+            save_results(results_path, results)
     table = summarise(results)
     print(f"{'size':>12} {'seeds':>5} {'reached':>7} {'not':>4} {'cut':>4} {'episodes to 30 %':>18} "
           f"{'minutes to 30 %':>16} {'thesis episodes':>16} {'thesis min':>12}   (not: not reached "
