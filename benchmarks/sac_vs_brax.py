@@ -166,6 +166,7 @@ def run_ours(env, episode_length, args) -> dict:
     curve, clock, chunks = [], [], []
 
     def progress(step, metrics):
+        _report("ours", step, t0, metrics)
         clock.append((int(step), time.process_time()))
         # the trainer's steps_per_second is cumulative over the run's chunks (compile excluded)
         chunks.append((int(step), int(step) / metrics["steps_per_second"]))
@@ -188,6 +189,14 @@ def run_ours(env, episode_length, args) -> dict:
         "compile_seconds": m["compile_seconds"],
         "wall_seconds": time.perf_counter() - t0,
     }
+
+
+def _report(side: str, step, t0: float, metrics) -> None:
+    """One line per progress report on stderr: where a run's wall time goes (compile,
+    evaluations, epochs) shows even when a job is cut off before its summary."""
+    ret = metrics.get("eval/episode_reward")
+    print(f"  [{side}] env step {int(step):,} at {time.perf_counter() - t0:.0f} s"
+          + (f", eval return {float(ret):.1f}" if ret is not None else ""), file=sys.stderr, flush=True)
 
 
 def _cpu_per_1k(clock):
@@ -214,6 +223,7 @@ def run_brax(env, episode_length, args) -> dict:
     t0 = time.perf_counter()
 
     def progress(step, metrics):
+        _report("brax", step, t0, metrics)
         if int(step) > 0:  # Brax also reports the evaluation before training
             clock.append((int(step), time.process_time()))
         if "eval/episode_reward" in metrics:
