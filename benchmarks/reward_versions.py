@@ -12,15 +12,22 @@ thesis (R1 unstable, R2 stuck near 0.55, R3 towards 1.0).
     python benchmarks/reward_versions.py --rewards r1 r2 r3 --seeds 0 1 2 --steps 40000 \
         --scripted-explore 0.5 --out DIR   # CPU, one process per reward side by side
 
-Each version compiles its own training program (about 150 s on an H100), so on one GPU call
-of ~8 minutes run one version per call (``--rewards r3``) and merge with ``--plot-only``:
+Each version compiles its own program (the seeds of a version share it; `sac_run.precompile`,
+counted as ``compile_seconds``): about 150 s on an H100, and on an H200 host in 2026-12 six
+programs compiling at once took about 340 s each. On a GPU, run the three versions side by
+side, one process each (they share ``results.json``), with ``--time-budget`` (wall seconds
+from the script's start, compile included: a run ends cleanly at the last chunk that fits, a
+seed not started by then is reported as not run), and redraw all with ``--plot-only``:
 
-    python benchmarks/reward_versions.py --plot-only --out runs/rewards
+    for r in r1 r2 r3; do python benchmarks/reward_versions.py --rewards $r --seeds 0 1 2 \
+        --steps 40000 --scripted-explore 0.5 --time-budget 1000 --out DIR & done; wait
+    python benchmarks/reward_versions.py --plot-only --out DIR
 
 Writes ``<out>/<reward>_s<seed>.csv`` (the training log; ``<reward>.csv`` from before
 ``--seeds`` is read as seed 0), ``<out>/results.json`` (per version and seed,
-``"<reward>_s<seed>"``: final success rate, episodes, the deterministic evaluation's success
-and episode length, the critics' mean Q, wall and compile time, device) and
+``"<reward>_s<seed>"``: env steps, episodes and success rate at the end, the last
+deterministic evaluation's success, episode length and env step, the critics' mean Q, wall and
+compile time, whether the time budget ended it, device) and
 ``<out>/reward_versions.png``: success rate over the last 100 episodes against episodes (one
 line per seed, one colour per version) and the evaluation's episode length against episodes.
 The second panel tells a policy that ends episodes early by success or failure from one that
@@ -37,41 +44,49 @@ from pathlib import Path
 import sac_run
 
 
-def run(reward: str, seed: int, args) -> dict:
+def run(reward: str, seed: int, args, deadline: float | None = None, programs: dict | None = None) -> dict:
+    """Train ``reward`` with ``seed`` on the fixed setting; ``deadline`` (perf-counter time,
+    None: none) ends the run cleanly after the last chunk that fits. ``programs`` maps a reward
+    to ``(env, hook, compile seconds)``, filled here on a reward's first run: its later seeds
+    reuse the env and hook, so `mjxassembly.sac.train.get_trainer` hands them the program
+    compiled for the first (`sac_run.precompile`)."""
     import jax
 
-    from mjxassembly import report
     from mjxassembly.envs import installation_task as task
     from mjxassembly.runs import installation_env
-    from mjxassembly.sac import train
 
     gpu = jax.default_backend() == "gpu"
-    env = installation_env({**vars(args), "reward": reward})
-    vector = task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL)
+    programs = {} if programs is None else programs
     # 50 chunks, the run rounded up to whole chunks so every chunk runs one compiled program
     config = sac_run.installation_sac_config(
         args.steps, args.num_envs, gpu, seed=seed, grad_updates=args.grad_updates,
         buffer_size=args.buffer_size, reports=50, network=args.network,
         scripted_fraction=args.scripted_explore)
-    out = Path(args.out)
-    csv = out / f"{reward}_s{seed}.csv"
-    if csv.exists():
-        csv.unlink()
-    sink = report.CSVSink(csv)
+    key = jax.random.PRNGKey(seed)
     t0 = time.perf_counter()
-    _, metrics = train(env, config, progress_fn=sink, hook=sac_run.fixed_hook(vector))
+    if reward not in programs:
+        env = installation_env({**vars(args), "reward": reward})
+        hook = sac_run.fixed_hook(task.make_curriculum((1.0, 0.0, 0.0), ramp=sac_run.FIXED_TOOL))
+        programs[reward] = (env, hook, sac_run.precompile(env, config, hook, key))
+    env, hook, compile_s = programs[reward]
+    rows, stopped, _ = sac_run.train_recorded(env, config, hook, key,
+                                              Path(args.out) / f"{reward}_s{seed}.csv", deadline)
+    last = rows[-1] if rows else {}
+    evaluated = [r for r in rows if "eval/success_rate" in r]
+    last_eval = evaluated[-1] if evaluated else {}
     return {
         "reward": reward, "device": sac_run.device_name(), "shaping_target": args.shaping_target,
         "connector_order": args.connector_order, "network": args.network,
-        "env_steps": config.num_timesteps, "num_envs": config.num_envs, "seed": seed,
-        "scripted_fraction": config.scripted_fraction,
-        "episodes": metrics.get("training/episodes"),
-        "success_rate_last_100": metrics.get("training/success_rate"),
-        "eval_success_rate": metrics.get("eval/success_rate"),
-        "eval_episode_length": metrics.get("eval/episode_length"),
-        "mean_q": metrics.get("training/q"),
-        "wall_seconds": time.perf_counter() - t0, "compile_seconds": metrics["compile_seconds"],
-        "steps_per_second": metrics["steps_per_second"],
+        "env_steps": last.get("step", 0), "planned_env_steps": config.num_timesteps,
+        "num_envs": config.num_envs, "seed": seed, "scripted_fraction": config.scripted_fraction,
+        "episodes": last.get("training/episodes"),
+        "success_rate_last_100": last.get("training/success_rate"),
+        "eval_success_rate": last_eval.get("eval/success_rate"),
+        "eval_episode_length": last_eval.get("eval/episode_length"),
+        "eval_env_steps": last_eval.get("step"),
+        "mean_q": last.get("training/q"),
+        "wall_seconds": time.perf_counter() - t0, "compile_seconds": compile_s,
+        "steps_per_second": last.get("steps_per_second"), "stopped_by_time_budget": stopped,
     }
 
 
@@ -136,30 +151,43 @@ def figure(out: Path):
 
 
 def main(argv=None) -> int:
+    t_script = time.perf_counter()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rewards", nargs="+", choices=("r1", "r2", "r3"), default=["r1", "r2", "r3"])
     p.add_argument("--steps", type=int, default=1_000_000,
                    help="env steps per reward version (rounded up to whole chunks)")
     sac_run.add_training_arguments(p)
     p.add_argument("--seeds", nargs="+", type=int, default=[0])
+    p.add_argument("--time-budget", type=float,
+                   help="wall seconds from the script's start (compile included) for all runs: "
+                        "a run ends cleanly at the last chunk that fits, later ones are not run")
     p.add_argument("--out", default="runs/reward_versions", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"
+    if args.time_budget is not None and args.time_budget <= 0:
+        p.error(f"--time-budget must be > 0, got {args.time_budget}")
+    deadline = t_script + args.time_budget if args.time_budget else None
+    programs: dict = {}
     if not args.plot_only:
         for reward in args.rewards:
             for seed in args.seeds:
-                r = run(reward, seed, args)
+                if deadline is not None and time.perf_counter() >= deadline:
+                    print(f"{reward} seed {seed}: not run (time budget)")
+                    continue
+                r = run(reward, seed, args, deadline, programs)
                 # read again right before writing: processes side by side share the file
                 results = json.loads(results_path.read_text()) if results_path.exists() else {}
                 results[f"{reward}_s{seed}"] = r
                 results_path.write_text(json.dumps(results, indent=2))
                 print(f"{reward} seed {seed}: success {r['success_rate_last_100']:.3f} (eval "
                       f"{r['eval_success_rate']}, eval length {r['eval_episode_length']}) after "
-                      f"{r['episodes']:.0f} episodes, mean Q {r['mean_q']}, {r['wall_seconds']:.0f} s "
-                      f"(compile {r['compile_seconds']:.0f} s), {r['steps_per_second']:.0f} steps/s")
+                      f"{r['episodes']:.0f} episodes / {r['env_steps']} env steps, mean Q "
+                      f"{r['mean_q']}, {r['wall_seconds']:.0f} s (compile {r['compile_seconds']:.0f} s), "
+                      f"{r['steps_per_second']:.0f} steps/s"
+                      + (" [time budget]" if r["stopped_by_time_budget"] else ""))
     print(plot(out))
     return 0
 

@@ -360,3 +360,65 @@ def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_th
     # a deadline already passed: nothing is started
     assert network_sizes.run_parallel(p, args, {}, -1.0, results_path, launch=launch) == {}
     assert len(started) == 4
+
+
+def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(tmp_path, monkeypatch, capsys):
+    """main's loop around `run` with the training faked: one compile and one env per reward
+    for all its seeds, the result fields from the recorder's rows (the last evaluation, not the last row),
+    the deadline handed to every run, and runs after a passed deadline reported as not run."""
+    from pathlib import Path
+
+    from mjxassembly import report
+
+    calls = {"precompile": [], "train": []}
+
+    def precompile(env, config, hook, key, background_evaluation=None):
+        calls["precompile"].append(env.config.reward)
+        return 12.5
+
+    def train_recorded(env, config, hook, key, csv_path, deadline=None, stop=None, policy_params_fn=None):
+        calls["train"].append((env.config.reward, config.seed, deadline))
+        calls.setdefault("programs", []).append((env, hook))
+        rows = [{"step": 100, "training/episodes": 3.0, "training/success_rate": 0.0, "training/q": 1.0,
+                 "steps_per_second": 50.0},
+                {"step": 200, "training/episodes": 7.0, "training/success_rate": 0.25, "training/q": 2.0,
+                 "steps_per_second": 55.0, "eval/success_rate": 0.75, "eval/episode_length": 40.0},
+                {"step": 300, "training/episodes": 11.0, "training/success_rate": 0.5, "training/q": 3.0,
+                 "steps_per_second": 60.0}]
+        sink = report.CSVSink(Path(csv_path))
+        for r in rows:
+            sink(r["step"], {k: v for k, v in r.items() if k != "step"})
+        return rows, deadline is not None, None
+
+    monkeypatch.setattr(reward_versions.sac_run, "precompile", precompile)
+    monkeypatch.setattr(reward_versions.sac_run, "train_recorded", train_recorded)
+    common = ["--steps", "400", "--num-envs", "4", "--engine", "c", "--out", str(tmp_path)]
+    assert reward_versions.main(["--rewards", "r3", "r2", "--seeds", "0", "1", *common]) == 0
+    assert calls["precompile"] == ["r3", "r2"]
+    assert [(r, s) for r, s, _ in calls["train"]] == [("r3", 0), ("r3", 1), ("r2", 0), ("r2", 1)]
+    # the seeds of a reward train with the same env and hook objects, the trainer cache's key,
+    # so they run the program compiled for the first
+    (e0, h0), (e1, h1), (e2, h2), _ = calls["programs"]
+    assert e0 is e1 and h0 is h1 and e2 is not e0 and h2 is not h0
+    import json
+
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert sorted(results) == ["r2_s0", "r2_s1", "r3_s0", "r3_s1"]
+    r = results["r3_s1"]
+    assert (r["env_steps"], r["episodes"], r["success_rate_last_100"], r["mean_q"]) == (300, 11.0, 0.5, 3.0)
+    assert (r["eval_success_rate"], r["eval_episode_length"], r["eval_env_steps"]) == (0.75, 40.0, 200)
+    assert (r["compile_seconds"], r["stopped_by_time_budget"], r["seed"]) == (12.5, False, 1)
+    assert (tmp_path / "reward_versions.png").stat().st_size > 0
+    # with a budget every run gets the same deadline; once it has passed, nothing more runs
+    calls["train"].clear()
+    assert reward_versions.main(["--rewards", "r1", "--seeds", "0", "--time-budget", "1000", *common]) == 0
+    (_, _, deadline), = calls["train"]
+    assert deadline is not None and json.loads((tmp_path / "results.json").read_text())["r1_s0"]["stopped_by_time_budget"]
+    calls["train"].clear()
+    capsys.readouterr()
+    assert reward_versions.main(["--rewards", "r1", "--seeds", "0", "1", "--time-budget", "1e-9", *common]) == 0
+    assert calls["train"] == []
+    out = capsys.readouterr().out
+    assert "r1 seed 0: not run (time budget)" in out and "r1 seed 1: not run (time budget)" in out
+    with pytest.raises(SystemExit):
+        reward_versions.main(["--time-budget", "0", *common])
