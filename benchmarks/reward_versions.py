@@ -164,6 +164,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/reward_versions", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
     args = p.parse_args(argv)
+    from mjxassembly.runs import use_compile_cache
+
+    use_compile_cache(args.compile_cache)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"

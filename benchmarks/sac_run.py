@@ -12,7 +12,9 @@ reward_versions.py).
 - :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
   :func:`run_summary`: the per-run fields of the result JSONs.
 - :func:`add_training_arguments`: the flags the three scripts share (env count, gradient
-  steps, buffer, engine).
+  steps, buffer, engine, compile cache: on a GPU each script keeps its compiled programs in
+  ``~/.cache/mjxassembly/jax`` like ``train.py``, so a second call of the same command on the
+  same machine skips the compile).
 - :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
   (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
   curriculum vector.
@@ -33,9 +35,10 @@ FIXED_TOOL = {"tool_x": 0.06, "tool_y": 0.03, "tool_z": 0.0}
 
 def add_training_arguments(parser) -> None:
     """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size``, ``--engine``,
-    ``--shaping-target``, ``--connector-order``, ``--network`` and ``--scripted-explore`` (defaults:
-    :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device, the env's) to
-    ``parser``."""
+    ``--shaping-target``, ``--connector-order``, ``--network``, ``--scripted-explore`` (defaults:
+    :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device, the env's) and
+    ``--compile-cache`` (`mjxassembly.runs.add_compile_cache_argument`; the script hands it to
+    `mjxassembly.runs.use_compile_cache` once parsed) to ``parser``."""
     parser.add_argument("--num-envs", type=int, help="parallel envs (default 64 GPU / 8 CPU)")
     parser.add_argument("--grad-updates", type=int,
                         help="gradient steps per epoch (default: one per env step, mjxassembly.sac.presets)")
@@ -58,6 +61,9 @@ def add_training_arguments(parser) -> None:
                         help="share of the envs whose random-phase actions are the env's noisy "
                              "straight approach (SACConfig.scripted_fraction; 0 = uniform, the "
                              "thesis)")
+    from mjxassembly.runs import add_compile_cache_argument
+
+    add_compile_cache_argument(parser)
 
 
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),

@@ -60,6 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env
 
+from mjxassembly.runs import add_compile_cache_argument, use_compile_cache
 from mjxassembly.sac import SACConfig, train
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -264,7 +265,7 @@ def run_brax(env, episode_length, args) -> dict:
     }
 
 
-SIDE_FREE = ("only", "repeats", "out", "trace", "merge")
+SIDE_FREE = ("only", "repeats", "out", "trace", "merge", "compile_cache")
 """Settings that may differ between result files `merge` pools (where and how often they ran)."""
 
 
@@ -364,11 +365,13 @@ def main(argv=None):
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="run nothing: pool the runs of these --out files (same settings and "
                         "device, e.g. an --only ours and an --only brax call) into one comparison")
+    add_compile_cache_argument(p)
     p.add_argument("--trace", metavar="DIR",
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
                         "named scope of the training chunk (benchmarks/trace_split.py)")
     args = p.parse_args(argv)
+    use_compile_cache(args.compile_cache)
     if args.merge:
         try:
             results = merge(args.merge)

@@ -422,3 +422,15 @@ def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(t
     assert "r1 seed 0: not run (time budget)" in out and "r1 seed 1: not run (time budget)" in out
     with pytest.raises(SystemExit):
         reward_versions.main(["--time-budget", "0", *common])
+
+
+@pytest.mark.parametrize("script", ["curriculum_task1", "network_sizes", "reward_versions", "sac_vs_brax"])
+def test_benchmark_scripts_point_the_compile_cache_before_anything_runs(script, tmp_path):
+    """Each training benchmark takes ``--compile-cache`` (on a GPU by default
+    ~/.cache/mjxassembly/jax, as train.py) and sets it first: a dir that cannot be created
+    stops the script with a clear error before an env is built or a program compiled."""
+    module = load(f"benchmarks/{script}.py")
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    with pytest.raises(SystemExit, match=f"--compile-cache {blocked}/c: cannot create it"):
+        module.main(["--compile-cache", str(blocked / "c"), "--out", str(tmp_path / "out")])
