@@ -13,8 +13,8 @@ reward_versions.py).
   :func:`run_summary`: the per-run fields of the result JSONs.
 - :func:`add_training_arguments`: the flags the three scripts share (env count, gradient
   steps, buffer, engine, compile cache: on a GPU each script keeps its compiled programs in
-  ``~/.cache/mjxassembly/jax`` like ``train.py``, so a second call of the same command on the
-  same machine skips the compile).
+  ``~/.cache/mjxassembly/jax`` like ``train.py``, so that a second call of the same command on
+  the same machine can skip the compile; the saving there is not measured yet).
 - :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
   (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
   curriculum vector.
