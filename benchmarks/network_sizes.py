@@ -7,6 +7,10 @@ episode from the ramp with UR5e-1's tool at [0.06, 0.03, 0] m, no rotation (the
 excluded) until the success rate over the last 100 episodes first reaches 30 %, per seed, then
 mean +- std over the seeds that reached it. Seeds of one size run one after another in one
 process and share one compiled program; each size compiles its own (about 95 s on an H100).
+The runs make no deterministic evaluations (`SACConfig.num_eval_envs` 0): what is measured is
+the training success, and the evaluation program was the largest of the three a run compiles
+(137 of 318 s on the VM for the installation env, with the initial state and the chunk; rows before
+2026-12-24 compiled and ran 10 evaluations, which do not change the training).
 
     python benchmarks/network_sizes.py --sizes 400x300 --seeds 0 1 2 --steps 500000 --time-budget 540 --out runs/netsizes
     python benchmarks/network_sizes.py --stop-at-30 --steps 40000 --time-budget 5400 --out DIR  # CPU
@@ -141,10 +145,10 @@ def run_size(size: str, seeds, args, deadline) -> dict:
         config = sac_run.installation_sac_config(
             args.steps, args.num_envs, gpu, hidden=parse_size(size), seed=seed,
             grad_updates=args.grad_updates, buffer_size=args.buffer_size, network=args.network,
-            scripted_fraction=args.scripted_explore)
+            scripted_fraction=args.scripted_explore, evaluations=0)
         key = jax.random.PRNGKey(seed)
-        if compile_s is None:  # the evaluation compiled too: minutes to 30 % must not wait for it
-            compile_s = sac_run.precompile(env, config, hook, key, background_evaluation=False)
+        if compile_s is None:
+            compile_s = sac_run.precompile(env, config, hook, key)
         policy_from = config.learning_starts if config.scripted_fraction > 0 else None
         stop = ((lambda rows: reach(rows, policy_from=policy_from)["episodes_to_30"] is not None)
                 if args.stop_at_30 else None)

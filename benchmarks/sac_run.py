@@ -69,10 +69,12 @@ def add_training_arguments(parser) -> None:
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),
                             seed: int = 0, grad_updates: int | None = None,
                             buffer_size: int = 1_000_000, reports: int = 100,
-                            network: str = "mlp", scripted_fraction: float = 0.0):
+                            network: str = "mlp", scripted_fraction: float = 0.0,
+                            evaluations: int = 10):
     """``SACConfig`` of ``train.py``'s installation defaults for ``steps`` env steps
     (`mjxassembly.sac.presets.sac_config`), rounded up to whole chunks (at most one chunk,
-    ``<= steps / reports``, longer) with 10 evaluations.
+    ``<= steps / reports``, longer) with ``evaluations`` evaluations (0: none, and none
+    compiled).
 
     ``num_envs``: None takes the preset's value for the device kind; ``grad_updates``: None
     takes one gradient step per env step (the preset's update-to-data ratio).
@@ -85,7 +87,7 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     given = {} if grad_updates is None else {"grad_updates_per_step": grad_updates}
     return presets.sac_config(
         presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs, reports=reports,
-        evaluations=10, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
+        evaluations=evaluations, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
         scripted_fraction=scripted_fraction, **given, **presets.network_fields(network),
     )
 
@@ -97,11 +99,11 @@ def precompile(env, config, hook, key, background_evaluation: bool | None = None
     ``background_evaluation`` (None: on a GPU): only lower the evaluation here and leave its
     XLA compile to a thread while training starts; the first evaluation waits for it
     (`Trainer.compile_evaluate`). On the CPU the `c` engine trains on every core, so there it
-    is compiled here. Pass False where the training time itself is the result:
-    network_sizes.py's minutes to 30 %, whose first evaluation comes a tenth into the run, on
-    a GPU possibly before that compile ends. Returns the seconds spent here (the initial
-    state, the chunk's compile, the evaluation's lowering and, unless in the background, its
-    compile)."""
+    is compiled here. Pass False where the training time itself is the result and the run
+    evaluates: its first evaluation may come before that compile ends. A config without
+    evaluations (``num_eval_envs`` 0, as network_sizes.py's) compiles none. Returns the
+    seconds spent here (the initial state, the chunk's compile, the evaluation's lowering and,
+    unless in the background, its compile)."""
     import jax
 
     from mjxassembly.sac.train import get_trainer

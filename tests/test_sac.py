@@ -713,6 +713,32 @@ def test_same_seed_repeats_and_seeds_differ():
     assert not all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(c)))
 
 
+def test_no_evaluation_trains_the_same_and_compiles_none():
+    # num_eval_envs 0: no evaluation program and no eval/ metrics; evaluations use their own
+    # keys and leave the training state alone, so the parameters are those of a run with them
+    config = pendulum_config(num_timesteps=1000, eval_interval=500)
+    a, with_eval = train(PENDULUM, config)
+    b, without = train(PENDULUM, dataclasses.replace(config, num_eval_envs=0))
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    assert "eval/episode_reward" in with_eval
+    assert not [k for k in without if k.startswith("eval/")] and without["env_steps"] == 1000
+    trainer = get_trainer(PENDULUM, dataclasses.replace(config, num_eval_envs=0))
+    state = trainer.init(jax.random.PRNGKey(0))
+    trainer.compile_evaluate(state.actor_params, jax.random.PRNGKey(1))
+    assert trainer._evaluate_compiled is None
+    with pytest.raises(ValueError, match="num_eval_envs is 0"):
+        trainer.evaluate(state.actor_params, jax.random.PRNGKey(1))
+    with pytest.raises(ValueError, match="num_eval_envs must be a non-negative integer"):
+        pendulum_config(num_eval_envs=-1)
+    from mjxassembly.sac import presets
+
+    none = presets.sac_config(presets.INSTALLATION, "cpu", 4000, evaluations=0)
+    assert (none.num_eval_envs, none.eval_interval) == (0, 0)
+    assert presets.sac_config(presets.INSTALLATION, "cpu", 4000).num_eval_envs > 0
+    with pytest.raises(ValueError, match="evaluations >= 0"):
+        presets.sac_config(presets.INSTALLATION, "cpu", 4000, evaluations=-1)
+
+
 def test_fused_optimizer_runs_the_same_adam_on_a_flat_vector():
     # optax.flatten changes the kernels, not the arithmetic: three Adam steps of the trainer's
     # optimisers on the same gradients give the same parameters, leaf by leaf or flat

@@ -74,7 +74,8 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
     from the env count at the preset's update-to-data ratio (`grad_updates`) unless
     ``grad_updates_per_step`` is given. ``reports``: about how many chunks (progress
     lines, CSV rows, curriculum checks) the run is split into, at most 1,000 epochs each;
-    ``evaluations``: about how many deterministic evaluations it logs. ``whole_chunks`` rounds
+    ``evaluations``: about how many deterministic evaluations it logs (0: none, no evaluation
+    program compiled: ``num_eval_envs`` 0, `mjxassembly.sac.SACConfig`). ``whole_chunks`` rounds
     the run up to a multiple of the chunk (at most one chunk longer), so every chunk runs the
     same compiled program. ``overrides``: any other `SACConfig` field; the learning rate sets
     the temperature's too unless ``alpha_learning_rate`` is given. The learning start is at
@@ -86,8 +87,8 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
         raise ValueError(f"device must be 'gpu' or 'cpu', got {device!r}")
     steps = preset["steps"] if steps is None else steps
     num_envs = preset["num_envs"][device] if num_envs is None else num_envs
-    if steps < 2 or num_envs < 1 or reports < 1 or evaluations < 1:
-        raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1, evaluations >= 1; "
+    if steps < 2 or num_envs < 1 or reports < 1 or evaluations < 0:
+        raise ValueError(f"need steps >= 2, num_envs >= 1, reports >= 1, evaluations >= 0; "
                          f"got {steps}, {num_envs}, {reports}, {evaluations}")
     epochs = -(-steps // num_envs)
     chunk = max(1, min(1000, epochs // reports))
@@ -102,7 +103,8 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
         learning_starts=min(preset["learning_starts"], steps // 2),
         grad_updates_per_step=grad_updates(preset, num_envs),
         episode_length=preset["episode_length"], epochs_per_chunk=chunk,
-        eval_interval=max(steps // evaluations, num_envs),
+        eval_interval=max(steps // evaluations, num_envs) if evaluations else 0,
+        **({} if evaluations else {"num_eval_envs": 0}),
     )
     unknown = set(overrides) - set(SACConfig.__dataclass_fields__)
     if unknown:

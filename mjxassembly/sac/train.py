@@ -125,7 +125,9 @@ class SACConfig:
             our choice.
         epochs_per_chunk: epochs compiled into one device call; the host logs between chunks.
         eval_interval: env steps between evaluations (0: only at the end).
-        num_eval_envs: parallel episodes of each evaluation.
+        num_eval_envs: parallel episodes of each evaluation; 0: no evaluation at all (the
+            metrics hold no ``eval/`` keys and no evaluation program is compiled, e.g. where
+            only the training success is measured and the compile is what costs).
         checkpoint_interval: env steps between checkpoints when a checkpoint dir is given
             (0: only at the end).
         max_checkpoints: checkpoints kept on disk.
@@ -180,13 +182,13 @@ class SACConfig:
             fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
-            "episode_length", "success_window", "epochs_per_chunk", "num_eval_envs",
-            "max_checkpoints",
+            "episode_length", "success_window", "epochs_per_chunk", "max_checkpoints",
         ):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value <= 0:
                 fail(f"{name} must be a positive integer, got {value!r}")
-        for name in ("learning_starts", "eval_interval", "checkpoint_interval", "seed"):
+        for name in ("learning_starts", "eval_interval", "num_eval_envs", "checkpoint_interval",
+                     "seed"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
                 fail(f"{name} must be a non-negative integer, got {value!r}")
@@ -898,6 +900,8 @@ class Trainer:
         """Metrics of the deterministic policy on fresh episodes (see `_evaluate`), by the
         executable of `compile_evaluate` where the arguments match the ones it was compiled
         for (waiting for a compile still running), by the jitted function otherwise."""
+        if self.config.num_eval_envs == 0:
+            raise ValueError("SACConfig.num_eval_envs is 0: this trainer has no evaluation")
         compiled = self._evaluate_compiled
         if isinstance(compiled, concurrent.futures.Future):
             compiled = self._evaluate_compiled = compiled.result()
@@ -916,7 +920,10 @@ class Trainer:
         of its own and this returns once lowered, so training can start while the evaluation
         compiles (XLA compiles outside the GIL; on a GPU the host is otherwise idle during a
         chunk); the first `evaluate` waits for it. Nothing runs on that thread but the compile.
+        With ``num_eval_envs`` 0 there is nothing to compile.
         """
+        if self.config.num_eval_envs == 0:
+            return
         lowered = self._evaluate_jit.lower(actor_params, key, extra)
         if not background:
             self._evaluate_compiled = lowered.compile()
@@ -1038,7 +1045,8 @@ def train(
 
     Returns:
         ``(actor_params, metrics)``; ``metrics`` holds the last chunk's training metrics, the
-        final evaluation (``eval/episode_reward``, ...) and ``steps_per_second`` (env steps per
+        final evaluation (``eval/episode_reward``, ...; none with ``num_eval_envs`` 0) and
+        ``steps_per_second`` (env steps per
         second of the compiled chunks, compile time excluded; ``compile_seconds`` separately);
         ``stopped`` is 1.0 when ``stop`` ended the run early.
 
@@ -1097,6 +1105,7 @@ def train(
         last_eval = last_ckpt = epoch * c.num_envs
         eval_index = 0
         eval_key = jax.random.fold_in(key, 0x5EED)
+        evaluating = c.num_eval_envs > 0
         while epoch < c.num_epochs:
             n = min(c.epochs_per_chunk, c.num_epochs - epoch)
             t0 = time.perf_counter()
@@ -1137,7 +1146,8 @@ def train(
                 )
                 level = int(m["training/lr_level"])
             final = epoch >= c.num_epochs
-            if final or (c.eval_interval and env_steps - last_eval >= c.eval_interval):
+            due = final or (c.eval_interval and env_steps - last_eval >= c.eval_interval)
+            if evaluating and due:
                 ev = trainer.evaluate(
                     state.actor_params, jax.random.fold_in(eval_key, eval_index), state.extra
                 )
@@ -1159,7 +1169,7 @@ def train(
                           f"; checkpoint in {checkpoint_dir}" if checkpointer else "")
                 metrics["stopped"] = 1.0
                 break
-        if "eval/episode_reward" not in metrics:  # resumed at the end: nothing left to run
+        if evaluating and "eval/episode_reward" not in metrics:  # resumed at the end: none ran
             ev = trainer.evaluate(state.actor_params, eval_key, state.extra)
             metrics.update({k: float(v) for k, v in jax.device_get(ev).items()})
         metrics["compile_seconds"] = compile_s
