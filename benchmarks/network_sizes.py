@@ -9,8 +9,8 @@ mean +- std over the seeds that reached it. Seeds of one size run one after anot
 process and share one compiled program; each size compiles its own (about 95 s on an H100).
 The runs make no deterministic evaluations (`SACConfig.num_eval_envs` 0): what is measured is
 the training success, and the evaluation program was the largest of the three a run compiles
-(137 of 318 s on the VM for the installation env, with the initial state and the chunk; rows before
-2026-12-24 compiled and ran 10 evaluations, which do not change the training).
+(137 of 318 s on the VM for the installation env, with the initial state and the chunk). Rows
+before 2026-12-24 compiled and ran 10 evaluations, which do not change the training.
 
     python benchmarks/network_sizes.py --sizes 400x300 --seeds 0 1 2 --steps 500000 --time-budget 540 --out runs/netsizes
     python benchmarks/network_sizes.py --stop-at-30 --steps 40000 --time-budget 5400 --out DIR  # CPU

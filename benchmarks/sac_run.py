@@ -87,8 +87,8 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     given = {} if grad_updates is None else {"grad_updates_per_step": grad_updates}
     return presets.sac_config(
         presets.INSTALLATION, "gpu" if gpu else "cpu", steps, num_envs=num_envs, reports=reports,
-        evaluations=evaluations, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size, seed=seed,
-        scripted_fraction=scripted_fraction, **given, **presets.network_fields(network),
+        evaluations=evaluations, whole_chunks=True, hidden_sizes=hidden, buffer_size=buffer_size,
+        seed=seed, scripted_fraction=scripted_fraction, **given, **presets.network_fields(network),
     )
 
 
