@@ -164,7 +164,7 @@ def training_rate(chunks, learning_starts: int, num_envs: int) -> float:
 
 def run_ours(env, episode_length, args) -> dict:
     config = _our_config(env, episode_length, args)
-    curve, clock, chunks = [], [], []
+    curve, success, clock, chunks = [], [], [], []
 
     def progress(step, metrics):
         _report("ours", step, t0, metrics)
@@ -173,6 +173,8 @@ def run_ours(env, episode_length, args) -> dict:
         chunks.append((int(step), int(step) / metrics["steps_per_second"]))
         if "eval/episode_reward" in metrics:
             curve.append((int(step), metrics["eval/episode_reward"]))
+        if "eval/success_rate" in metrics:  # envs with a success flag (the installation env)
+            success.append((int(step), float(metrics["eval/success_rate"])))
 
     t0 = time.perf_counter()
     _, m = train(env, config, progress_fn=progress)
@@ -187,6 +189,7 @@ def run_ours(env, episode_length, args) -> dict:
         "cpu_seconds_per_1k_steps": _cpu_per_1k(clock),
         "final_eval_return": m["eval/episode_reward"],
         "curve": curve,
+        "success_curve": success,
         "compile_seconds": m["compile_seconds"],
         "wall_seconds": time.perf_counter() - t0,
     }
@@ -220,7 +223,7 @@ def run_brax(env, episode_length, args) -> dict:
         # wrappers, only batching. (A wrap_env_fn, because brax 0.14.2's wrap_env=False path
         # leaves its PRNG key undefined.)
         kwargs = {"wrap_env_fn": lambda env, **_: VmapWrapper(env)}
-    curve, sps, clock = [], [], []
+    curve, success, sps, clock = [], [], [], []
     t0 = time.perf_counter()
 
     def progress(step, metrics):
@@ -229,6 +232,11 @@ def run_brax(env, episode_length, args) -> dict:
             clock.append((int(step), time.process_time()))
         if "eval/episode_reward" in metrics:
             curve.append((int(step), float(metrics["eval/episode_reward"])))
+        if "eval/episode_success" in metrics:
+            # Brax's evaluator sums each env metric over an episode's steps until it is done;
+            # the env's success flag is 1 only at a successful last step, so this mean over
+            # the evaluation episodes is their success rate, as ours' eval/success_rate
+            success.append((int(step), float(metrics["eval/episode_success"])))
         if "training/sps" in metrics:
             sps.append(float(metrics["training/sps"]))
 
@@ -260,6 +268,7 @@ def run_brax(env, episode_length, args) -> dict:
         "cpu_seconds_per_1k_steps": _cpu_per_1k(clock),
         "final_eval_return": curve[-1][1],
         "curve": curve,
+        "success_curve": success,
         "wall_seconds": time.perf_counter() - t0,
         "device_put_replicated_shim": shimmed,
     }
@@ -296,6 +305,12 @@ def summarize(results: dict, runs: dict) -> dict:
               f"{runs[side][-1]['final_eval_return']:11.1f}  {curve}")
         if every:
             print(f"{'':6} (all chunks, prefill epochs included: best {max(every):.0f})")
+        wins = runs[side][-1].get("success_curve")
+        if wins:  # the learning comparison where the env has a success flag
+            results[side]["final_eval_success"] = [r["success_curve"][-1][1] for r in runs[side]
+                                                   if r.get("success_curve")]
+            print(f"{'':6} eval success vs env steps (last run): "
+                  + " ".join(f"{st}:{v:.2f}" for st, v in wins))
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]

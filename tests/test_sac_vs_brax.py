@@ -98,3 +98,29 @@ def test_merge_refuses_ours_timed_with_its_prefill_epochs(tmp_path):
     brax = _write(tmp_path / "brax9.json", "brax", [_run(9_071.0, 0.3, -69.0)])
     with pytest.raises(ValueError, match="old.json: ours was timed over all chunks"):
         svb.merge([old, brax])
+
+
+def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_flag():
+    """Where the env has a ``success`` metric (1 at a successful last step), ours logs
+    ``eval/success_rate`` and Brax's evaluator the sum of the flag over each episode's steps;
+    both are read as the share of evaluation episodes that succeeded. Every 3-step episode of
+    this env succeeds, so both must read exactly 1, not 3 (a flag counted on every step) or 0."""
+    import argparse
+
+    from sac_fixtures import ScriptedEnv
+
+    args = argparse.Namespace(
+        steps=256, num_envs=4, grad_updates=1, batch_size=16, hidden=[8, 8], lr=1e-3,
+        discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
+        num_evals=2, eval_envs=4, seed=0, fused_optimizer=False)
+    class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
+        def step(self, state, action):  # of its input (Brax's evaluator adds "reward")
+            nxt = super().step(state, action)
+            return nxt.replace(metrics={**state.metrics, **nxt.metrics})
+
+    env = KeepsMetrics(episode_steps=3, success_prob=1.0)
+    for run in (svb.run_ours, svb.run_brax):
+        result = run(env, 3, args)
+        steps, rates = zip(*result["success_curve"])
+        assert steps[-1] == 256 and len(rates) >= 2, run.__name__
+        assert all(r == 1.0 for r in rates), (run.__name__, rates)
