@@ -305,12 +305,12 @@ def summarize(results: dict, runs: dict) -> dict:
               f"{runs[side][-1]['final_eval_return']:11.1f}  {curve}")
         if every:
             print(f"{'':6} (all chunks, prefill epochs included: best {max(every):.0f})")
-        wins = runs[side][-1].get("success_curve")
-        if wins:  # the learning comparison where the env has a success flag
+        success = runs[side][-1].get("success_curve")
+        if success:  # the learning comparison where the env has a success flag
             results[side]["final_eval_success"] = [r["success_curve"][-1][1] for r in runs[side]
                                                    if r.get("success_curve")]
             print(f"{'':6} eval success vs env steps (last run): "
-                  + " ".join(f"{st}:{v:.2f}" for st, v in wins))
+                  + " ".join(f"{st}:{v:.2f}" for st, v in success))
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]
