@@ -365,10 +365,7 @@ def main(argv=None) -> int:
                         "<out>/<task>_compare.png")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 400 steps, 4 envs, c engine, 2 gradient steps, 4k buffer")
-    args = p.parse_args(argv)
-    from mjxassembly.runs import use_compile_cache
-
-    use_compile_cache(args.compile_cache)
+    args = sac_run.parse_training_args(p, argv)
     if args.quick:
         args.steps, args.num_envs, args.engine = 400, 4, "c"
         args.grad_updates, args.buffer_size = 2, 4096

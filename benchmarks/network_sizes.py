@@ -317,10 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     t_script = time.perf_counter()
     p = build_parser()
-    args = p.parse_args(argv)
-    from mjxassembly.runs import use_compile_cache
-
-    use_compile_cache(args.compile_cache)
+    args = sac_run.parse_training_args(p, argv)
     if args.quick:
         args.sizes, args.seeds, args.steps, args.num_envs, args.engine = ["64x64", "64x64x64"], [0, 1], 400, 4, "c"
         args.grad_updates, args.buffer_size = 2, 4096

@@ -25,9 +25,9 @@ seed not started by then is reported as not run), and redraw all with ``--plot-o
 
 Writes ``<out>/<reward>_s<seed>.csv`` (the training log; ``<reward>.csv`` from before
 ``--seeds`` is read as seed 0), ``<out>/results.json`` (per version and seed,
-``"<reward>_s<seed>"``: env steps, episodes and success rate at the end, the last
-deterministic evaluation's success, episode length and env step, the critics' mean Q, wall and
-compile time, whether the time budget ended it, device) and
+``"<reward>_s<seed>"``: `sac_run.run_summary`'s fields (env steps, episodes and success
+rate at the end, wall and compile time, whether the time budget ended it, device, ...), the
+last deterministic evaluation's success, episode length and env step, the critics' mean Q) and
 ``<out>/reward_versions.png``: success rate over the last 100 episodes against episodes (one
 line per seed, one colour per version) and the evaluation's episode length against episodes.
 The second panel tells a policy that ends episodes early by success or failure from one that
@@ -71,22 +71,16 @@ def run(reward: str, seed: int, args, deadline: float | None = None, programs: d
     env, hook, compile_s = programs[reward]
     rows, stopped, _ = sac_run.train_recorded(env, config, hook, key,
                                               Path(args.out) / f"{reward}_s{seed}.csv", deadline)
-    last = rows[-1] if rows else {}
     evaluated = [r for r in rows if "eval/success_rate" in r]
     last_eval = evaluated[-1] if evaluated else {}
     return {
-        "reward": reward, "device": sac_run.device_name(), "shaping_target": args.shaping_target,
-        "connector_order": args.connector_order, "network": args.network,
-        "env_steps": last.get("step", 0), "planned_env_steps": config.num_timesteps,
-        "num_envs": config.num_envs, "seed": seed, "scripted_fraction": config.scripted_fraction,
-        "episodes": last.get("training/episodes"),
-        "success_rate_last_100": last.get("training/success_rate"),
+        **sac_run.run_summary(rows, stopped, env, config, compile_s),
+        "reward": reward, "seed": seed, "planned_env_steps": config.num_timesteps,
         "eval_success_rate": last_eval.get("eval/success_rate"),
         "eval_episode_length": last_eval.get("eval/episode_length"),
         "eval_env_steps": last_eval.get("step"),
-        "mean_q": last.get("training/q"),
-        "wall_seconds": time.perf_counter() - t0, "compile_seconds": compile_s,
-        "steps_per_second": last.get("steps_per_second"), "stopped_by_time_budget": stopped,
+        "mean_q": rows[-1].get("training/q") if rows else None,
+        "wall_seconds": time.perf_counter() - t0,
     }
 
 
@@ -163,10 +157,7 @@ def main(argv=None) -> int:
                         "a run ends cleanly at the last chunk that fits, later ones are not run")
     p.add_argument("--out", default="runs/reward_versions", help="output dir")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from the CSVs")
-    args = p.parse_args(argv)
-    from mjxassembly.runs import use_compile_cache
-
-    use_compile_cache(args.compile_cache)
+    args = sac_run.parse_training_args(p, argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"

@@ -11,10 +11,11 @@ reward_versions.py).
   since the run began, and a clean stop before a chunk would end past the wall budget.
 - :func:`train_recorded`: one such run (fresh CSV, clock from the call), and
   :func:`run_summary`: the per-run fields of the result JSONs.
-- :func:`add_training_arguments`: the flags the three scripts share (env count, gradient
-  steps, buffer, engine, compile cache: on a GPU each script keeps its compiled programs in
-  ``~/.cache/mjxassembly/jax`` like ``train.py``, so that a second call of the same command on
-  the same machine can skip the compile; the saving there is not measured yet).
+- :func:`add_training_arguments`, :func:`parse_training_args`: the flags the three scripts
+  share (env count, gradient steps, buffer, engine, compile cache: on a GPU each script keeps
+  its compiled programs in ``~/.cache/mjxassembly/jax`` like ``train.py``, so that a second
+  call of the same command on the same machine can skip the compile; the saving there is not
+  measured yet), parsed with the cache applied.
 - :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
   (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
   curriculum vector.
@@ -37,8 +38,8 @@ def add_training_arguments(parser) -> None:
     """Add ``--num-envs``, ``--grad-updates``, ``--buffer-size``, ``--engine``,
     ``--shaping-target``, ``--connector-order``, ``--network``, ``--scripted-explore`` (defaults:
     :data:`mjxassembly.sac.presets.INSTALLATION`, the engine by device, the env's) and
-    ``--compile-cache`` (`mjxassembly.runs.add_compile_cache_argument`; the script hands it to
-    `mjxassembly.runs.use_compile_cache` once parsed) to ``parser``."""
+    ``--compile-cache`` (`mjxassembly.runs.add_compile_cache_argument`; parse with
+    :func:`parse_training_args`, which applies it) to ``parser``."""
     parser.add_argument("--num-envs", type=int, help="parallel envs (default 64 GPU / 8 CPU)")
     parser.add_argument("--grad-updates", type=int,
                         help="gradient steps per epoch (default: one per env step, mjxassembly.sac.presets)")
@@ -64,6 +65,16 @@ def add_training_arguments(parser) -> None:
     from mjxassembly.runs import add_compile_cache_argument
 
     add_compile_cache_argument(parser)
+
+
+def parse_training_args(parser, argv=None):
+    """``parser.parse_args(argv)`` for a parser with :func:`add_training_arguments`, with its
+    ``--compile-cache`` applied (`mjxassembly.runs.use_compile_cache`) before anything compiles."""
+    from mjxassembly.runs import use_compile_cache
+
+    args = parser.parse_args(argv)
+    use_compile_cache(args.compile_cache)
+    return args
 
 
 def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidden=(400, 300),

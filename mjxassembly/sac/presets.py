@@ -104,8 +104,9 @@ def sac_config(preset, device: str, steps: int | None = None, *, num_envs: int |
         grad_updates_per_step=grad_updates(preset, num_envs),
         episode_length=preset["episode_length"], epochs_per_chunk=chunk,
         eval_interval=max(steps // evaluations, num_envs) if evaluations else 0,
-        **({} if evaluations else {"num_eval_envs": 0}),
     )
+    if not evaluations:  # none at all, and no evaluation program compiled
+        fields["num_eval_envs"] = 0
     unknown = set(overrides) - set(SACConfig.__dataclass_fields__)
     if unknown:
         raise TypeError(f"unknown SACConfig fields: {sorted(unknown)}")
