@@ -367,13 +367,14 @@ def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_th
 
 def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(tmp_path, monkeypatch, capsys):
     """main's loop around `run` with the training faked: one compile and one env per reward
-    for all its seeds, the result fields from the recorder's rows (the last evaluation, not the last row),
-    the deadline handed to every run, and runs after a passed deadline reported as not run."""
+    for all its seeds, the result fields from the recorder's rows (the last evaluation, not
+    the last row), the deadline handed to every run, and runs after a passed deadline reported as not run."""
+    import json
     from pathlib import Path
 
     from mjxassembly import report
 
-    calls = {"precompile": [], "train": []}
+    calls = {"precompile": [], "train": [], "programs": []}
 
     def precompile(env, config, hook, key, background_evaluation=None):
         calls["precompile"].append(env.config.reward)
@@ -381,7 +382,7 @@ def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(t
 
     def train_recorded(env, config, hook, key, csv_path, deadline=None, stop=None, policy_params_fn=None):
         calls["train"].append((env.config.reward, config.seed, deadline))
-        calls.setdefault("programs", []).append((env, hook))
+        calls["programs"].append((env, hook))
         rows = [{"step": 100, "training/episodes": 3.0, "training/success_rate": 0.0, "training/q": 1.0,
                  "steps_per_second": 50.0},
                 {"step": 200, "training/episodes": 7.0, "training/success_rate": 0.25, "training/q": 2.0,
@@ -403,8 +404,6 @@ def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(t
     # so they run the program compiled for the first
     (e0, h0), (e1, h1), (e2, h2), _ = calls["programs"]
     assert e0 is e1 and h0 is h1 and e2 is not e0 and h2 is not h0
-    import json
-
     results = json.loads((tmp_path / "results.json").read_text())
     assert sorted(results) == ["r2_s0", "r2_s1", "r3_s0", "r3_s1"]
     r = results["r3_s1"]

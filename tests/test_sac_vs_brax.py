@@ -104,7 +104,8 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
     """Where the env has a ``success`` metric (1 at a successful last step), ours logs
     ``eval/success_rate`` and Brax's evaluator the sum of the flag over each episode's steps;
     both are read as the share of evaluation episodes that succeeded. Every 3-step episode of
-    this env succeeds, so both must read exactly 1, not 3 (a flag counted on every step) or 0."""
+    this env succeeds and an evaluation rollout lasts 6 steps, so both must read exactly 1:
+    not 0 (a key misread) and not 2 (the second episode of a rollout counted too)."""
     import argparse
 
     from sac_fixtures import ScriptedEnv
@@ -113,6 +114,7 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         steps=256, num_envs=4, grad_updates=1, batch_size=16, hidden=[8, 8], lr=1e-3,
         discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
         num_evals=2, eval_envs=4, seed=0, fused_optimizer=False)
+
     class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
         def step(self, state, action):  # of its input (Brax's evaluator adds "reward")
             nxt = super().step(state, action)
@@ -120,7 +122,7 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
 
     env = KeepsMetrics(episode_steps=3, success_prob=1.0)
     for run in (svb.run_ours, svb.run_brax):
-        result = run(env, 3, args)
+        result = run(env, 6, args)
         steps, rates = zip(*result["success_curve"])
         assert steps[-1] == 256 and len(rates) >= 2, run.__name__
         assert all(r == 1.0 for r in rates), (run.__name__, rates)
