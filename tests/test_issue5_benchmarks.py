@@ -29,7 +29,7 @@ def test_sac_config_rounds_the_run_up_to_whole_chunks():
     assert (q.num_timesteps, q.epochs_per_chunk, q.learning_starts, q.grad_updates_per_step) == (400, 1, 200, 4)
     # no env count given: the preset's (mjxassembly.sac.presets: 8 on a CPU, 64 on a GPU)
     assert sac_run.installation_sac_config(400, None, gpu=False).num_envs == 8
-    # network_sizes.py's runs: no evaluations, so no evaluation program to compile
+    # evaluations by default; network_sizes.py's runs have none, so none is compiled
     assert (q.num_eval_envs, q.eval_interval > 0) == (16, True)
     assert sac_run.installation_sac_config(400, 4, gpu=False, evaluations=0).num_eval_envs == 0
     g = sac_run.installation_sac_config(4096, None, gpu=True)
