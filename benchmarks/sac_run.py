@@ -14,8 +14,9 @@ reward_versions.py).
 - :func:`add_training_arguments`, :func:`parse_training_args`: the flags the three scripts
   share (env count, gradient steps, buffer, engine, compile cache: on a GPU each script keeps
   its compiled programs in ``~/.cache/mjxassembly/jax`` like ``train.py``, so that a second
-  call of the same command on the same machine can skip the compile; the saving there is not
-  measured yet), parsed with the cache applied.
+  call of the same command on the same machine skips the compiles that finished; on an H200
+  a second sac_vs_brax.py run of ours on the installation env reached its first report in
+  71 s instead of 155 s, RESULTS.md), parsed with the cache applied.
 - :data:`FIXED_TOOL`, :func:`fixed_hook`: the fixed setting of thesis Sec. 4.1
   (reward_versions.py, network_sizes.py) and the hook that starts every episode from one
   curriculum vector.
@@ -68,8 +69,9 @@ def add_training_arguments(parser) -> None:
 
 
 def parse_training_args(parser, argv=None):
-    """``parser.parse_args(argv)`` for a parser with :func:`add_training_arguments`, with its
-    ``--compile-cache`` applied (`mjxassembly.runs.use_compile_cache`) before anything compiles."""
+    """``parser.parse_args(argv)`` for a parser with ``--compile-cache`` (as
+    :func:`add_training_arguments` adds it), with the cache applied
+    (`mjxassembly.runs.use_compile_cache`) before anything compiles."""
     from mjxassembly.runs import use_compile_cache
 
     args = parser.parse_args(argv)
@@ -103,24 +105,21 @@ def installation_sac_config(steps: int, num_envs: int | None, gpu: bool, *, hidd
     )
 
 
-def precompile(env, config, hook, key, background_evaluation: bool | None = None) -> float:
+def precompile(env, config, hook, key) -> float:
     """Compile the chunk program and the evaluation that ``sac.train(env, config, hook=hook)``
     will use (the trainer cache shares them) before the training's clock starts.
 
-    ``background_evaluation`` (None: on a GPU): only lower the evaluation here and leave its
-    XLA compile to a thread while training starts; the first evaluation waits for it
-    (`Trainer.compile_evaluate`). On the CPU the `c` engine trains on every core, so there it
-    is compiled here. Pass False where the training time itself is the result and the run
-    evaluates: its first evaluation may come before that compile ends. A config without
-    evaluations (``num_eval_envs`` 0, as network_sizes.py's) compiles none. Returns the
-    seconds spent here (the initial state, the chunk's compile, the evaluation's lowering and,
-    unless in the background, its compile)."""
+    On a GPU the evaluation is only lowered here and its XLA compile left to a thread while
+    training starts; the first evaluation waits for it (`Trainer.compile_evaluate`). On the
+    CPU the `c` engine trains on every core, so there it is compiled here. A config without
+    evaluations (``num_eval_envs`` 0, as network_sizes.py's, whose training time is the
+    result) compiles none. Returns the seconds spent here (the initial state, the chunk's
+    compile, the evaluation's lowering and, on the CPU, its compile)."""
     import jax
 
     from mjxassembly.sac.train import get_trainer
 
-    if background_evaluation is None:
-        background_evaluation = jax.default_backend() != "cpu"
+    background_evaluation = jax.default_backend() != "cpu"
     t0 = time.perf_counter()
     trainer = get_trainer(env, config, hook)
     state = trainer.init(key)

@@ -60,10 +60,11 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env
 
-from mjxassembly.runs import add_compile_cache_argument, use_compile_cache
+from mjxassembly.runs import add_compile_cache_argument
 from mjxassembly.sac import SACConfig, train
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import sac_run  # noqa: E402  (benchmarks/sac_run.py)
 import trace_split  # noqa: E402  (benchmarks/trace_split.py)
 
 
@@ -385,8 +386,7 @@ def main(argv=None):
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
                         "named scope of the training chunk (benchmarks/trace_split.py)")
-    args = p.parse_args(argv)
-    use_compile_cache(args.compile_cache)
+    args = sac_run.parse_training_args(p, argv)
     if args.merge:
         try:
             results = merge(args.merge)

@@ -376,7 +376,7 @@ def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(t
 
     calls = {"precompile": [], "train": [], "programs": []}
 
-    def precompile(env, config, hook, key, background_evaluation=None):
+    def precompile(env, config, hook, key):
         calls["precompile"].append(env.config.reward)
         return 12.5
 
