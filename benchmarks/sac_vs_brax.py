@@ -33,6 +33,11 @@ Examples::
     python benchmarks/sac_vs_brax.py --env installation --steps 1000000 --num-envs 256 \\
         --hidden 400 300 --tau 0.02 --grad-updates 32 --learning-starts 10000 --out inst.json
 
+``--seed 0 1 2 3`` runs both sides once per seed (in turn, so a job cut short leaves pairs)
+and summarises each side's learning over the runs: the final evaluation return's mean and std
+and, on the installation env, the final evaluation success and how many runs had a successful
+evaluation episode at all.
+
 Where both sides do not fit one process's time (the installation env on an H200: about
 130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
 them as two calls on one machine and pool their files::
@@ -312,6 +317,13 @@ def summarize(results: dict, runs: dict) -> dict:
                                                    if r.get("success_curve")]
             print(f"{'':6} eval success vs env steps (last run): "
                   + " ".join(f"{st}:{v:.2f}" for st, v in success))
+        if len(runs[side]) > 1:
+            results[side]["learning"] = learning = learning_summary(runs[side])
+            print(f"{'':6} over {learning['runs']} runs: final eval return "
+                  f"{learning['final_return_mean']:.1f} +- {learning['final_return_std']:.1f}"
+                  + ("" if "final_success_mean" not in learning else
+                     f", final eval success {learning['final_success_mean']:.2f}, "
+                     f"runs with a successful eval episode {learning['runs_with_success']}"))
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]
@@ -322,6 +334,20 @@ def summarize(results: dict, runs: dict) -> dict:
               f"{results['speedup_median_steps_per_second']:.2f}x by medians, "
               f"{results['speedup_cpu_time']:.2f}x by CPU time")
     return results
+
+
+def learning_summary(side_runs) -> dict:
+    """Learning over one side's runs (seeds, repeats): the final evaluation return's mean and
+    std (population) and, where the env has a success flag, the final evaluation success's mean
+    and how many runs had any evaluation with a successful episode."""
+    final = np.array([r["final_eval_return"] for r in side_runs], float)
+    out = {"runs": len(side_runs), "final_return_mean": float(final.mean()),
+           "final_return_std": float(final.std())}
+    curves = [r["success_curve"] for r in side_runs if r.get("success_curve")]
+    if len(curves) == len(side_runs):
+        out["final_success_mean"] = float(np.mean([c[-1][1] for c in curves]))
+        out["runs_with_success"] = sum(any(v > 0 for _, v in c) for c in curves)
+    return out
 
 
 def merge(paths) -> dict:
@@ -372,7 +398,9 @@ def main(argv=None):
     p.add_argument("--obs-dtype", default="float32")
     p.add_argument("--num-evals", type=int, default=4, help="evaluations after the start")
     p.add_argument("--eval-envs", type=int, default=16)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, nargs="+", default=[0],
+                   help="seeds; each runs both sides --repeats times (the learning comparison "
+                        "over seeds)")
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
@@ -405,25 +433,33 @@ def main(argv=None):
     }
     sides = [s for s in ("ours", "brax") if args.only in (None, s)]
     runs = {side: [] for side in sides}
-    for repeat in range(args.repeats):
-        for side in sides:
-            run = run_ours if side == "ours" else run_brax
-            traced = args.trace and repeat == 0
-            with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
-                runs[side].append(run(env, episode_length, args))
-            r = runs[side][-1]  # progress, so a run cut short still tells what it measured
-            print(f"[{side} run {repeat + 1}/{args.repeats}] {r['steps_per_second']:.0f} env steps/s, "
-                  f"final eval {r['final_eval_return']:.1f}", file=sys.stderr, flush=True)
+    for i, seed in enumerate(args.seed):
+        seed_args = _with_seed(args, seed)
+        for repeat in range(args.repeats):
+            for side in sides:
+                run = run_ours if side == "ours" else run_brax
+                traced = args.trace and repeat == 0 and i == 0
+                with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
+                    runs[side].append({**run(env, episode_length, seed_args), "seed": seed})
+                r = runs[side][-1]  # progress, so a run cut short still tells what it measured
+                print(f"[{side} seed {seed} run {repeat + 1}/{args.repeats}] "
+                      f"{r['steps_per_second']:.0f} env steps/s, final eval {r['final_eval_return']:.1f}",
+                      file=sys.stderr, flush=True)
             if args.out:  # the runs so far, for a job killed before the last one ends
                 with open(args.out, "w") as f:
                     json.dump({**results, "partial_runs": runs}, f, indent=2)
     summarize(results, runs)
     if args.trace:
-        results["trace"] = _trace_report(env, episode_length, args, sides)
+        results["trace"] = _trace_report(env, episode_length, _with_seed(args, args.seed[0]), sides)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
     return results
+
+
+def _with_seed(args, seed: int) -> argparse.Namespace:
+    """``args`` of one run: ``--seed`` gives a list, a run takes one of them."""
+    return argparse.Namespace(**{**vars(args), "seed": seed})
 
 
 def _trace_report(env, episode_length, args, sides) -> dict:

@@ -126,3 +126,32 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         steps, rates = zip(*result["success_curve"])
         assert steps[-1] == 256 and len(rates) >= 2, run.__name__
         assert all(r == 1.0 for r in rates), (run.__name__, rates)
+
+
+def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(monkeypatch, capsys):
+    """``--seed 0 1 2``: every seed trains each side once (with that seed), the runs carry
+    their seed, and each side's learning is summarised over them (mean and population std of
+    the final return; the final success's mean and the runs with any successful evaluation)."""
+    calls = []
+
+    def fake(side, returns, successes):
+        def run(env, episode_length, args):
+            calls.append((side, args.seed))
+            success = successes[args.seed]
+            return {"steps_per_second": 1000.0, "steps_per_second_all_chunks": 900.0,
+                    "cpu_seconds_per_1k_steps": 0.2, "final_eval_return": returns[args.seed],
+                    "curve": [[0, 0.0], [64, returns[args.seed]]],
+                    "success_curve": [[0, 0.0], [32, success[0]], [64, success[1]]]}
+        return run
+
+    monkeypatch.setattr(svb, "_env", lambda name: (None, 100))
+    monkeypatch.setattr(svb, "run_ours", fake("ours", [1.0, 3.0, 5.0], [(0, 0), (0.5, 0), (0, 1)]))
+    monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0), (0, 0), (0, 0.25)]))
+    result = svb.main(["--seed", "0", "1", "2", "--steps", "64"])
+    assert calls == [("ours", 0), ("brax", 0), ("ours", 1), ("brax", 1), ("ours", 2), ("brax", 2)]
+    assert [r["seed"] for r in result["ours"]["runs"]] == [0, 1, 2]
+    ours, brax = result["ours"]["learning"], result["brax"]["learning"]
+    assert ours["final_return_mean"] == 3.0 and math.isclose(ours["final_return_std"], math.sqrt(8 / 3))
+    assert (ours["final_success_mean"], ours["runs_with_success"]) == (pytest.approx(1 / 3), 2)
+    assert (brax["final_success_mean"], brax["runs_with_success"]) == (pytest.approx(0.25 / 3), 1)
+    assert "runs with a successful eval episode 2" in capsys.readouterr().out
