@@ -5,8 +5,9 @@ Equal settings: env count, batch size, hidden layers, learning rate, discount, t
 scale, replay size, steps before learning, gradient steps per env step, evaluation episodes and
 episode length; the temperature uses Brax's fixed choices on both sides (Adam at 3e-4, target
 entropy -|A|/2). Remaining differences, by design of each library: Brax fills the buffer with
-its policy, we with uniform random actions; Brax parameterises the std by softplus, we clamp a
-log-std; Brax's ``AutoResetWrapper`` restarts an env from its first state, ours draws a fresh
+its policy, we with uniform random actions (``--prefill policy`` does as Brax); Brax
+parameterises the std by softplus, we clamp a log-std (``--log-std-bounds`` moves ours'
+initial std); Brax's ``AutoResetWrapper`` restarts an env from its first state, ours draws a fresh
 start.
 
 Throughput excludes compilation and counts only training with gradient steps on both
@@ -148,6 +149,8 @@ def _our_config(env, episode_length, args) -> SACConfig:
         obs_dtype=args.obs_dtype,
         seed=args.seed,
         fused_optimizer=args.fused_optimizer,
+        log_std_bounds=tuple(args.log_std_bounds),
+        prefill=args.prefill,
     )
 
 
@@ -404,6 +407,11 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
+    p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
+                   help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
+                        "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")
+    p.add_argument("--prefill", choices=("uniform", "policy"), default="uniform",
+                   help="ours' SACConfig.prefill: actions before --learning-starts (Brax: its policy)")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--merge", nargs="+", metavar="JSON",

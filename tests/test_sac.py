@@ -407,6 +407,7 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"scripted_fraction": 1.5}, "scripted_fraction"),
         ({"scripted_fraction": -0.1}, "scripted_fraction"),
         ({"fused_optimizer": "yes"}, "fused_optimizer"),
+        ({"prefill": "random"}, "prefill"),
     ],
 )
 def test_config_validation(changes, message):
@@ -530,6 +531,25 @@ def test_hook_explore_mask_gives_those_envs_random_actions():
     np.testing.assert_array_equal(masked[:8], plain[:8])  # random phase: identical
     np.testing.assert_array_equal(masked[8], plain[8])  # env 0 at epoch 4: the policy's action
     assert not np.allclose(masked[9], plain[9])  # env 1: a uniform draw instead
+
+
+def test_policy_prefill_samples_the_initial_policy_before_learning_starts():
+    # SACConfig.prefill="policy" (as Brax): the actions before learning_starts are the initial
+    # actor's samples, here with a std of about 1e-5 so they equal tanh(mean) of their
+    # observations; the default draws them uniformly, which are not.
+    config = SACConfig(
+        num_envs=2, num_timesteps=100, batch_size=4, hidden_sizes=(4,), buffer_size=100,
+        learning_starts=40, epochs_per_chunk=5, episode_length=1000, log_std_bounds=(-12.0, -11.0),
+    )
+    env = SelfResettingEnv()
+    gap = {}
+    for prefill in ("uniform", "policy"):
+        trainer = get_trainer(env, dataclasses.replace(config, prefill=prefill))
+        state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 5)
+        data = jax.tree.map(lambda x: np.asarray(x[:10]), state.buffer.data)
+        mean, _ = trainer.networks.actor_apply(state.actor_params, jnp.asarray(data.obs, jnp.float32))
+        gap[prefill] = np.abs(data.action - np.tanh(np.asarray(mean))).max()
+    assert gap["policy"] < 1e-3 and gap["uniform"] > 0.1, gap
 
 
 def test_scripted_exploration_replaces_the_uniform_actions_of_its_share_of_envs():

@@ -102,7 +102,11 @@ class SACConfig:
         buffer_size: replay capacity in transitions (thesis: 10^6).
         obs_dtype: storage dtype of buffered observations: "float32", "bfloat16" or "float16".
         learning_starts: stored transitions before gradient steps begin; until then actions are
-            uniform random in [-1, 1].
+            uniform random in [-1, 1] (see ``prefill``).
+        prefill: the actions until ``learning_starts``: "uniform" (default, as SB3 and the
+            thesis) draws them uniformly in [-1, 1], "policy" samples the initial policy, as
+            Brax's SAC fills its buffer (about 0.69 pre-squash std there, 0.22 here with the
+            default ``log_std_bounds``: smaller moves than uniform's).
         scripted_fraction: share of the envs (the first ``round(f * num_envs)``) whose
             exploration actions -- before ``learning_starts`` and where the hook's ``explore``
             asks for them -- come from the env's ``scripted_action(state, key) -> [A]`` (e.g.
@@ -153,6 +157,7 @@ class SACConfig:
     buffer_size: int = 1_000_000
     obs_dtype: str = "float32"
     learning_starts: int = 1_000
+    prefill: str = "uniform"
     scripted_fraction: float = 0.0
     grad_updates_per_step: int = 1
     target_entropy: float | None = None
@@ -221,6 +226,8 @@ class SACConfig:
         if not (isinstance(self.scripted_fraction, (int, float)) and not isinstance(self.scripted_fraction, bool)
                 and 0.0 <= self.scripted_fraction <= 1.0):
             fail(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction!r}")
+        if self.prefill not in ("uniform", "policy"):
+            fail(f"prefill must be 'uniform' or 'policy', got {self.prefill!r}")
         if not 0.0 < self.tau <= 1.0:
             fail(f"tau must be in (0, 1], got {self.tau!r}")
         if not 0.0 <= self.discount <= 1.0:
@@ -705,13 +712,15 @@ class Trainer:
         key, key_act, key_random, key_reset, key_update = jax.random.split(s.key, 5)
 
         with jax.named_scope("act"):
-            # Act: uniform random until learning_starts transitions are in (as SB3), then pi.
+            # Act: uniform random until learning_starts transitions are in (as SB3), then pi;
+            # with prefill="policy", pi from the start (as Brax).
             obs = s.env_state.obs
             mean, log_std = self.networks.actor_apply(s.actor_params, obs)
             policy_action = sample_squashed(mean, log_std, jax.random.normal(key_act, mean.shape))[0]
             random_action = jax.random.uniform(key_random, mean.shape, minval=-1.0, maxval=1.0)
             n = mean.shape[0]
-            explore = jnp.broadcast_to(s.buffer.size < c.learning_starts, (n,))
+            prefilling = (s.buffer.size < c.learning_starts) & (c.prefill == "uniform")
+            explore = jnp.broadcast_to(prefilling, (n,))
             hook_explore = self._hook("explore")(s.extra)
             if hook_explore is not None:
                 explore = explore | hook_explore
