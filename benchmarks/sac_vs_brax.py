@@ -453,9 +453,9 @@ def main(argv=None):
                 print(f"[{side} seed {seed} run {repeat + 1}/{args.repeats}] "
                       f"{r['steps_per_second']:.0f} env steps/s, final eval {r['final_eval_return']:.1f}",
                       file=sys.stderr, flush=True)
-            if args.out:  # the runs so far, for a job killed before the last one ends
-                with open(args.out, "w") as f:
-                    json.dump({**results, "partial_runs": runs}, f, indent=2)
+                if args.out:  # the runs so far, for a job killed before the last one ends
+                    with open(args.out, "w") as f:
+                        json.dump({**results, "partial_runs": runs}, f, indent=2)
     summarize(results, runs)
     if args.trace:
         results["trace"] = _trace_report(env, episode_length, _with_seed(args, args.seed[0]), sides)

@@ -128,15 +128,19 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         assert all(r == 1.0 for r in rates), (run.__name__, rates)
 
 
-def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(monkeypatch, capsys):
+def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp_path, monkeypatch, capsys):
     """``--seed 0 1 2``: every seed trains each side once (with that seed), the runs carry
-    their seed, and each side's learning is summarised over them (mean and population std of
-    the final return; the final success's mean and the runs with any successful evaluation)."""
-    calls = []
+    their seed, each run is in ``--out`` before the next starts (a job cut short keeps it), and
+    each side's learning is summarised over them (mean and population std of the final return;
+    the final success's mean and the runs with any successful evaluation)."""
+    calls, saved = [], []
+    out = tmp_path / "r.json"
 
     def fake(side, returns, successes):
         def run(env, episode_length, args):
             calls.append((side, args.seed))
+            partial = json.loads(out.read_text())["partial_runs"] if out.exists() else {}
+            saved.append(sum(len(r) for r in partial.values()))
             success = successes[args.seed]
             return {"steps_per_second": 1000.0, "steps_per_second_all_chunks": 900.0,
                     "cpu_seconds_per_1k_steps": 0.2, "final_eval_return": returns[args.seed],
@@ -147,8 +151,9 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(mon
     monkeypatch.setattr(svb, "_env", lambda name: (None, 100))
     monkeypatch.setattr(svb, "run_ours", fake("ours", [1.0, 3.0, 5.0], [(0, 0), (0.5, 0), (0, 1)]))
     monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0), (0, 0), (0, 0.25)]))
-    result = svb.main(["--seed", "0", "1", "2", "--steps", "64"])
+    result = svb.main(["--seed", "0", "1", "2", "--steps", "64", "--out", str(out)])
     assert calls == [("ours", 0), ("brax", 0), ("ours", 1), ("brax", 1), ("ours", 2), ("brax", 2)]
+    assert saved == [0, 1, 2, 3, 4, 5]
     assert [r["seed"] for r in result["ours"]["runs"]] == [0, 1, 2]
     ours, brax = result["ours"]["learning"], result["brax"]["learning"]
     assert ours["final_return_mean"] == 3.0 and math.isclose(ours["final_return_std"], math.sqrt(8 / 3))

@@ -104,9 +104,9 @@ class SACConfig:
         learning_starts: stored transitions before gradient steps begin; until then actions are
             uniform random in [-1, 1] (see ``prefill``).
         prefill: the actions until ``learning_starts``: "uniform" (default, as SB3 and the
-            thesis) draws them uniformly in [-1, 1], "policy" samples the initial policy, as
-            Brax's SAC fills its buffer (about 0.69 pre-squash std there, 0.22 here with the
-            default ``log_std_bounds``: smaller moves than uniform's).
+            thesis) draws them uniformly in [-1, 1] (mean |a| 0.5), "policy" samples the
+            initial policy, as Brax's SAC fills its buffer (mean |a| about 0.17 at the default
+            ``log_std_bounds``, std 0.22 before the squash; 0.44 at Brax's initial std 0.69).
         scripted_fraction: share of the envs (the first ``round(f * num_envs)``) whose
             exploration actions -- before ``learning_starts`` and where the hook's ``explore``
             asks for them -- come from the env's ``scripted_action(state, key) -> [A]`` (e.g.
