@@ -107,6 +107,8 @@ class SACConfig:
             thesis) draws them uniformly in [-1, 1] (mean |a| 0.5), "policy" samples the
             initial policy, as Brax's SAC fills its buffer (mean |a| about 0.17 at the default
             ``log_std_bounds``, std 0.22 before the squash; 0.44 at Brax's initial std 0.69).
+            With "policy" there are no uniform draws before ``learning_starts`` for
+            ``scripted_fraction`` to replace: it acts only where the hook's ``explore`` asks.
         scripted_fraction: share of the envs (the first ``round(f * num_envs)``) whose
             exploration actions -- before ``learning_starts`` and where the hook's ``explore``
             asks for them -- come from the env's ``scripted_action(state, key) -> [A]`` (e.g.
