@@ -25,7 +25,10 @@ this script with one size and one seed, writing to ``<out>/parallel/<size>_s<see
 in ``log.txt``); the parent merges what each wrote into ``<out>`` as it ends. The children get
 ``XLA_PYTHON_CLIENT_PREALLOCATE=false`` (unless set), so N of them fit one GPU's memory. Every
 child compiles its own program, and their minutes to 30 % are measured while sharing the device
-(each result records ``parallel``). On a 2-core CPU, run them one after another (the default).
+(each result records ``parallel``). With ``--per-size`` a child runs one size with all its seeds
+in turn and compiles once (on a GPU the compile, not the training, is most of a run's wall; six
+compiles at once took 335-339 s on an H200). On a 2-core CPU, run them one after another (the
+default).
 
     python benchmarks/network_sizes.py --parallel 3 --seeds 0 1 2 --sizes 400x300 --steps 300000 --time-budget 540 --out runs/netsizes
 
@@ -164,18 +167,21 @@ def run_size(size: str, seeds, args, deadline) -> dict:
     return results
 
 
-CHILD_OWN = ("sizes", "seeds", "out", "parallel", "plot_only", "quick", "time_budget", "help")
+CHILD_OWN = ("sizes", "seeds", "out", "parallel", "per_size", "plot_only", "quick", "time_budget",
+             "help")
 """Options `child_argv` sets itself (or drops) instead of passing the parent's on."""
 
 
-def child_argv(parser, args, size: str, seed: int, out: Path, budget: float | None) -> list[str]:
-    """The command line of a ``--parallel`` child: this script with one ``size`` and ``seed``,
-    output dir ``out``, the parent's other options as parsed (``--quick``'s settings spelled
-    out), and ``budget`` (s) as its ``--time-budget``, so it ends by the parent's deadline."""
+def child_argv(parser, args, size: str, seeds, out: Path, budget: float | None) -> list[str]:
+    """The command line of a ``--parallel`` child: this script with one ``size`` and its
+    ``seeds`` (one int, or a sequence with ``--per-size``), output dir ``out``, the parent's
+    other options as parsed (``--quick``'s settings spelled out), and ``budget`` (s) as its
+    ``--time-budget``, so it ends by the parent's deadline."""
     import sys
 
-    argv = [sys.executable, str(Path(__file__).resolve()), "--sizes", size, "--seeds", str(seed),
-            "--out", str(out)]
+    seeds = [seeds] if isinstance(seeds, int) else list(seeds)
+    argv = [sys.executable, str(Path(__file__).resolve()), "--sizes", size, "--seeds",
+            *map(str, seeds), "--out", str(out)]
     if budget is not None:
         argv += ["--time-budget", f"{budget:.3f}"]
     for action in parser._actions:
@@ -197,9 +203,10 @@ def child_argv(parser, args, size: str, seed: int, out: Path, budget: float | No
 def run_parallel(parser, args, results: dict, deadline, results_path: Path, launch=None) -> dict:
     """Run every (size, seed) of ``args`` as a child process (`child_argv`), up to
     ``args.parallel`` at once, and merge each child's result into ``results`` (and
-    ``results_path``, after each) and its CSV into ``args.out`` as it ends. A child that fails
-    is reported with its log and the rest go on; runs not started by the deadline are reported
-    as not run. ``launch(argv, env, log)`` starts a child (default `subprocess.Popen`) and
+    ``results_path``, after each) and its CSV into ``args.out`` as it ends. With
+    ``args.per_size`` a child runs one size with all the seeds in turn (one compile per size).
+    A child that fails is reported with its log and the rest go on (a per-size child's seeds
+    that did finish are kept); runs not started by the deadline are reported as not run. ``launch(argv, env, log)`` starts a child (default `subprocess.Popen`) and
     returns an object with ``poll()``; tests pass their own. Returns ``results``."""
     import os
     import shutil
@@ -211,39 +218,45 @@ def run_parallel(parser, args, results: dict, deadline, results_path: Path, laun
     out = Path(args.out)
     env = {**os.environ}
     env.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-    pending = [(size, seed) for size in args.sizes for seed in args.seeds]
+    if getattr(args, "per_size", False):
+        pending = [(size, tuple(args.seeds)) for size in args.sizes]
+    else:
+        pending = [(size, (seed,)) for size in args.sizes for seed in args.seeds]
     running: list = []
     failed = []
 
-    def finish(size, seed, child_out, log, code):
+    def finish(size, seeds, child_out, log, code):
         log.close()
-        name = f"{size}_s{seed}"
         saved = child_out / "results.json"
-        run = json.loads(saved.read_text()).get("runs", {}).get(size, {}).get(str(seed)) if saved.exists() else None
-        if code != 0 or run is None:
-            failed.append(name)
-            tail = (child_out / "log.txt").read_text().splitlines()[-15:]
-            print(f"{name}: child failed (exit {code}); {child_out / 'log.txt'} ends:\n  "
-                  + "\n  ".join(tail))
-            return
-        shutil.copyfile(child_out / f"{name}.csv", out / f"{name}.csv")
-        results.setdefault(size, {})[str(seed)] = {**run, "parallel": args.parallel}
+        runs = json.loads(saved.read_text()).get("runs", {}).get(size, {}) if saved.exists() else {}
+        lost = [seed for seed in seeds if str(seed) not in runs]
+        for seed in seeds:
+            if str(seed) in runs:
+                name = f"{size}_s{seed}"
+                shutil.copyfile(child_out / f"{name}.csv", out / f"{name}.csv")
+                results.setdefault(size, {})[str(seed)] = {**runs[str(seed)], "parallel": args.parallel}
+                print(f"{name}: 30 % {reach_text(runs[str(seed)])} "
+                      f"({len(pending) + len(running)} children left)")
         save_results(results_path, results)
-        print(f"{name}: 30 % {reach_text(run)} ({len(pending) + len(running)} runs left)")
+        if code != 0 or lost:
+            failed.extend([f"{size}_s{seed}" for seed in lost] or [child_out.name])
+            tail = (child_out / "log.txt").read_text().splitlines()[-15:]
+            print(f"{child_out.name}: child failed (exit {code}); {child_out / 'log.txt'} ends:\n  "
+                  + "\n  ".join(tail))
 
     while pending or running:
         while pending and len(running) < args.parallel:
-            size, seed = pending.pop(0)
+            size, seeds = pending.pop(0)
             left = None if deadline is None else deadline - time.perf_counter()
             if left is not None and left <= 0:
-                print(f"{size} seed {seed}: not run (time budget)")
+                print(f"{size} seed {' '.join(map(str, seeds))}: not run (time budget)")
                 continue
-            child_out = out / "parallel" / f"{size}_s{seed}"
+            child_out = out / "parallel" / f"{size}_s{'-'.join(map(str, seeds))}"
             shutil.rmtree(child_out, ignore_errors=True)
             child_out.mkdir(parents=True)
             log = open(child_out / "log.txt", "w")
-            proc = launch(child_argv(parser, args, size, seed, child_out, left), env, log)
-            running.append((size, seed, child_out, log, proc))
+            proc = launch(child_argv(parser, args, size, seeds, child_out, left), env, log)
+            running.append((size, seeds, child_out, log, proc))
         time.sleep(0.2 if running else 0)
         for job in list(running):
             code = job[4].poll()
@@ -308,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parallel", type=int, default=1, metavar="N",
                    help="run up to N (size, seed) runs at once, one process each on the one "
                         "device (default 1: one after another, in this process)")
+    p.add_argument("--per-size", action="store_true",
+                   help="with --parallel: one process per size that runs its seeds in turn and "
+                        "compiles once, instead of one per (size, seed)")
     p.add_argument("--plot-only", action="store_true", help="only redraw the figure from results.json and the CSVs")
     p.add_argument("--quick", action="store_true",
                    help="CPU smoke test: 64x64 and 64x64x64, seeds 0 1, 400 steps, 4 envs, c engine")
@@ -330,6 +346,9 @@ def main(argv=None) -> int:
         p.error(f"--time-budget must be > 0, got {args.time_budget}")
     if args.parallel < 1:
         p.error(f"--parallel must be >= 1, got {args.parallel}")
+    if args.per_size and args.parallel == 1:
+        p.error("--per-size needs --parallel N > 1 (without it every size already runs its "
+                "seeds in turn in this process)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"

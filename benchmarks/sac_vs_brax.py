@@ -7,8 +7,11 @@ episode length; the temperature uses Brax's fixed choices on both sides (Adam at
 entropy -|A|/2). Remaining differences, by design of each library: Brax fills the buffer with
 its policy, we with uniform random actions (``--prefill policy`` does as Brax); Brax
 parameterises the std by softplus, we clamp a log-std (``--log-std-bounds`` moves ours'
-initial std); Brax's ``AutoResetWrapper`` restarts an env from its first state, ours draws a fresh
-start.
+initial std); Brax computes a gradient step's three updates from its starting parameters, we
+one after another (``--update-order simultaneous`` does as Brax); Brax's temperature loss is
+Eq. 18 in alpha, ours in log alpha (``--alpha-loss alpha``); Brax leaves time-limit transitions
+out of the critic loss, we bootstrap them (``--mask-truncated``); Brax's ``AutoResetWrapper``
+restarts an env from its first state, ours draws a fresh start.
 
 Throughput excludes compilation and counts only training with gradient steps on both
 sides: Brax's is the mean ``training/sps`` of its epochs after the first (which includes the
@@ -151,6 +154,9 @@ def _our_config(env, episode_length, args) -> SACConfig:
         fused_optimizer=args.fused_optimizer,
         log_std_bounds=tuple(args.log_std_bounds),
         prefill=args.prefill,
+        update_order=args.update_order,
+        alpha_loss=args.alpha_loss,
+        mask_truncated=args.mask_truncated,
     )
 
 
@@ -412,6 +418,14 @@ def main(argv=None):
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")
     p.add_argument("--prefill", choices=("uniform", "policy"), default="uniform",
                    help="ours' SACConfig.prefill: actions before --learning-starts (Brax: its policy)")
+    p.add_argument("--update-order", choices=("sequential", "simultaneous"), default="sequential",
+                   help="ours' SACConfig.update_order (Brax: simultaneous, every update from the "
+                        "step's starting parameters)")
+    p.add_argument("--alpha-loss", choices=("log_alpha", "alpha"), default="log_alpha",
+                   help="ours' SACConfig.alpha_loss (Brax: alpha)")
+    p.add_argument("--mask-truncated", action="store_true",
+                   help="ours' SACConfig.mask_truncated: time-limit transitions out of the "
+                        "critic loss, as Brax, instead of bootstrapped")
     p.add_argument("--repeats", type=int, default=1, help="alternate the sides this many times")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--merge", nargs="+", metavar="JSON",

@@ -324,15 +324,24 @@ def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_th
 
     started, alive = [], []
 
+    def seeds_of(argv):
+        i = argv.index("--seeds") + 1
+        j = next(k for k in range(i, len(argv)) if argv[k].startswith("--"))
+        return argv[i:j]
+
     class Child:  # ends on its second poll: both slots are taken before any ends
         def __init__(self, argv, fail):
             self.polls, self.code = 0, (1 if fail else 0)
             out = Path(argv[argv.index("--out") + 1])
-            size, seed = argv[argv.index("--sizes") + 1], argv[argv.index("--seeds") + 1]
-            if not fail:
-                run = {"episodes_to_30": 100.0 * (int(seed) + 1), "minutes_to_30": 1.0}
-                (out / "results.json").write_text(json.dumps({"runs": {size: {seed: run}}}))
+            size = argv[argv.index("--sizes") + 1]
+            runs = {}
+            for seed in seeds_of(argv):
+                if fail and seed == "1":  # dies at seed 1 (seed 0 of a per-size child is done)
+                    break
+                runs[seed] = {"episodes_to_30": 100.0 * (int(seed) + 1), "minutes_to_30": 1.0}
                 (out / f"{size}_s{seed}.csv").write_text("step\n1\n")
+            if runs:
+                (out / "results.json").write_text(json.dumps({"runs": {size: runs}}))
 
         def poll(self):
             self.polls += 1
@@ -345,7 +354,7 @@ def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_th
     def launch(argv, env, log):
         assert env["XLA_PYTHON_CLIENT_PREALLOCATE"] == "false"
         assert len(alive) < 2  # never more than --parallel at once
-        child = Child(argv, fail="256x256" in argv and argv[argv.index("--seeds") + 1] == "1")
+        child = Child(argv, fail="256x256" in argv and "1" in seeds_of(argv))
         started.append(argv)
         alive.append(child)
         log.write("trained\nTraceback: boom\n")
@@ -363,6 +372,19 @@ def test_network_sizes_parallel_runs_each_size_and_seed_as_a_child_and_merges_th
     # a deadline already passed: nothing is started
     assert network_sizes.run_parallel(p, args, {}, -1.0, results_path, launch=launch) == {}
     assert len(started) == 4
+
+    # --per-size: one child per size with both seeds; the failing child's finished seed 0 is kept
+    per_size = p.parse_args(["--parallel", "2", "--per-size", "--sizes", "64x64", "256x256",
+                             "--seeds", "0", "1", "--steps", "400", "--out", str(tmp_path / "ps")])
+    (tmp_path / "ps").mkdir()
+    started.clear()
+    results = network_sizes.run_parallel(p, per_size, {}, None, tmp_path / "ps" / "r.json", launch=launch)
+    assert [seeds_of(a) for a in started] == [["0", "1"], ["0", "1"]]
+    assert "--per-size" not in started[0]
+    assert set(results["64x64"]) == {"0", "1"} and set(results["256x256"]) == {"0"}
+    assert (tmp_path / "ps" / "256x256_s0.csv").exists()
+    with pytest.raises(SystemExit):  # --per-size without --parallel
+        network_sizes.main(["--per-size", "--out", str(tmp_path / "x")])
 
 
 def test_reward_versions_compiles_once_per_reward_and_keeps_to_its_time_budget(tmp_path, monkeypatch, capsys):

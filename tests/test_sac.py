@@ -22,7 +22,7 @@ from mjxassembly.envs.reach import ReachConfig, ReachEnv
 from mjxassembly.sac import SACConfig, get_trainer, make_inference_fn, make_networks, train
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
-from mjxassembly.sac.networks import check_set_slice, squashed_gaussian_log_prob
+from mjxassembly.sac.networks import check_set_slice, sample_squashed, squashed_gaussian_log_prob
 from mjxassembly.sac.train import EpisodeWindow, NonFiniteError, Trainer, scan_while_alive
 
 LOG_N0 = -0.5 * math.log(2 * math.pi)  # log N(0; 0, 1) = -0.9189385
@@ -118,6 +118,12 @@ def test_alpha_loss_matches_hand_computation_and_sign():
     loss, grad = jax.value_and_grad(losses.alpha_loss)(jnp.log(0.5), log_prob, -1.0)
     assert float(loss) == pytest.approx(-2.0794415, rel=1e-6)
     assert float(grad) == pytest.approx(3.0, rel=1e-6)
+    # form="alpha" (Eq. 18 as written, Brax's): J = -alpha * (-3) = 1.5, dJ/dlog_alpha = alpha * 3
+    loss, grad = jax.value_and_grad(losses.alpha_loss)(jnp.log(0.5), log_prob, -1.0, "alpha")
+    assert float(loss) == pytest.approx(1.5, rel=1e-6)
+    assert float(grad) == pytest.approx(1.5, rel=1e-6)
+    with pytest.raises(ValueError, match="alpha loss form"):
+        losses.alpha_loss(jnp.log(0.5), log_prob, -1.0, "alpha2")
 
 
 def test_polyak_update():
@@ -408,6 +414,10 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"scripted_fraction": -0.1}, "scripted_fraction"),
         ({"fused_optimizer": "yes"}, "fused_optimizer"),
         ({"prefill": "random"}, "prefill"),
+        ({"alpha_loss": "alpha2"}, "alpha_loss"),
+        ({"update_order": "brax"}, "update_order"),
+        ({"mask_truncated": True, "bootstrap_truncation": False}, "mask_truncated"),
+        ({"bootstrap_truncation": "off"}, "bootstrap_truncation must be a bool"),
     ],
 )
 def test_config_validation(changes, message):
@@ -504,6 +514,75 @@ def test_time_limit_is_terminal_without_truncation_bootstrap():
     data = jax.tree.map(lambda x: np.asarray(x[:6]), state.buffer.data)
     np.testing.assert_array_equal(data.discount, [1, 1, 0, 1, 1, 0])
     np.testing.assert_array_equal(data.weight, np.ones(6))
+
+
+def test_mask_truncated_leaves_time_limit_rows_out_of_the_critic_loss():
+    # SACConfig.mask_truncated (as Brax): the time-limit rows (every third) keep discount 1 but
+    # get weight 0; the default bootstraps them with weight 1.
+    config = SACConfig(
+        num_envs=1, num_timesteps=100, batch_size=4, hidden_sizes=(4,), buffer_size=100,
+        learning_starts=50, epochs_per_chunk=6, episode_length=1000,
+    )
+    for mask, weight in ((False, [1, 1, 1, 1, 1, 1]), (True, [1, 1, 0, 1, 1, 0])):
+        trainer = get_trainer(SelfResettingEnv(), dataclasses.replace(config, mask_truncated=mask))
+        state, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 6)
+        data = jax.tree.map(lambda x: np.asarray(x[:6]), state.buffer.data)
+        np.testing.assert_array_equal(data.discount, np.ones(6))
+        np.testing.assert_array_equal(data.weight, weight)
+
+
+def test_simultaneous_update_order_computes_every_update_from_the_starting_parameters():
+    # update_order="simultaneous" (Brax's order): one gradient step equals Adam on each loss's
+    # gradient at the step's starting actor, critics and temperature, with the keys split in
+    # three (temperature sample, next action, actor sample). The sequential default's actor
+    # reads the updated critics, so its actor differs.
+    import optax
+
+    config = SACConfig(num_envs=2, num_timesteps=100, batch_size=8, hidden_sizes=(8,),
+                       buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000)
+    env = SelfResettingEnv()
+    trainer = get_trainer(env, dataclasses.replace(config, update_order="simultaneous"))
+    s = trainer.init(jax.random.PRNGKey(0))
+    obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    batch = replay.Transition(
+        obs=jax.random.normal(k[0], (8, obs_size)), action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
+        reward=jax.random.normal(k[2], (8,)), discount=jnp.ones(8), weight=jnp.ones(8),
+        next_obs=jax.random.normal(k[3], (8, obs_size)),
+    )
+    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
+             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
+    key = jax.random.PRNGKey(2)
+    (actor, critic, _, _, _, _, log_alpha), _ = trainer._gradient_step(carry, (batch, key))
+
+    nets, shape = trainer.networks, (8, act_size)
+    key_alpha, key_next, key_pi = jax.random.split(key, 3)
+    mean, log_std = nets.actor_apply(s.actor_params, batch.obs)
+    log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
+    g_alpha = jax.grad(losses.alpha_loss)(s.log_alpha, log_prob, trainer.target_entropy)
+    g_critic = jax.grad(lambda p: losses.critic_loss(
+        p, s.target_critic_params, s.actor_params, s.log_alpha, batch,
+        jax.random.normal(key_next, shape), networks=nets, discount=config.discount)[0])(s.critic_params)
+    g_actor = jax.grad(lambda p: losses.actor_loss(
+        p, s.critic_params, s.log_alpha, batch.obs, jax.random.normal(key_pi, shape),
+        networks=nets)[0])(s.actor_params)
+
+    def adam(opt, grads, params, state):
+        updates, _ = opt.update(grads, state, params)
+        return optax.apply_updates(params, updates)
+
+    want_actor = adam(trainer.actor_opt, g_actor, s.actor_params, s.actor_opt_state)
+    want_critic = adam(trainer.critic_opt, g_critic, s.critic_params, s.critic_opt_state)
+    want_alpha = adam(trainer.alpha_opt, g_alpha, s.log_alpha, s.alpha_opt_state)
+    close = lambda a, b: jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7), a, b)  # noqa: E731
+    close(actor, want_actor)
+    close(critic, want_critic)
+    close(log_alpha, want_alpha)
+
+    sequential = get_trainer(env, config)
+    (seq_actor, seq_critic, *_), _ = sequential._gradient_step(carry, (batch, key))
+    moved = lambda a, b: max(float(np.abs(x - y).max()) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
+    assert moved(seq_actor, want_actor) > 1e-6, "the sequential actor should read the updated critics"
 
 
 def test_hook_explore_mask_gives_those_envs_random_actions():

@@ -98,21 +98,31 @@ def actor_loss(
     return loss, jax.lax.stop_gradient(log_prob)
 
 
-def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
+def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float,
+               form: str = "log_alpha") -> jax.Array:
     """Temperature loss, Eq. (18) of Haarnoja et al. (2019), optimised over ``log alpha``.
 
     Eq. (18) is ``J(alpha) = E[-alpha log pi(a|s) - alpha Hbar]``. We descend on ``log alpha``
     (alpha stays positive without a constraint) with
-    ``J = -log_alpha * mean(log pi(a|s) + Hbar)``: its gradient ``-(mean log pi + Hbar)`` has the
-    sign of Eq. (18)'s gradient in alpha, so alpha grows while the policy entropy ``-log pi``
-    is below the target ``Hbar`` and shrinks while above.
+    ``J = -log_alpha * mean(log pi(a|s) + Hbar)`` (``form="log_alpha"``, the default, as
+    Stable-Baselines3): its gradient ``-(mean log pi + Hbar)`` has the sign of Eq. (18)'s
+    gradient in alpha, so alpha grows while the policy entropy ``-log pi`` is below the target
+    ``Hbar`` and shrinks while above. ``form="alpha"`` is Eq. (18) itself,
+    ``J = -alpha * mean(log pi + Hbar)`` with ``alpha = exp(log_alpha)``, as Brax's SAC: the
+    same sign, its gradient in ``log alpha`` scaled by alpha.
 
     Args:
         log_alpha: scalar.
         log_prob: log pi of fresh policy samples, shape ``[B]`` (treated as constant).
         target_entropy: Hbar (default in `SACConfig`: -|A|).
+        form: "log_alpha" or "alpha" (above).
     """
-    return -log_alpha * jnp.mean(jax.lax.stop_gradient(log_prob) + target_entropy)
+    gap = jnp.mean(jax.lax.stop_gradient(log_prob) + target_entropy)
+    if form == "log_alpha":
+        return -log_alpha * gap
+    if form == "alpha":
+        return -jnp.exp(log_alpha) * gap
+    raise ValueError(f"alpha loss form must be 'log_alpha' or 'alpha', got {form!r}")
 
 
 def polyak_update(target: Params, online: Params, tau: float) -> Params:

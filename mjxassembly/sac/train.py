@@ -99,6 +99,9 @@ class SACConfig:
             rewards R2/R3 count the steps left to the limit, Eq. (3-12) of the thesis, and
             whose every step pays a positive reward: bootstrapped, never ending is worth about
             as much as succeeding).
+        mask_truncated: leave bootstrapped time-limit transitions out of the critic loss (weight
+            0), as Brax's SAC, instead of bootstrapping them through their successor (False,
+            default). Needs ``bootstrap_truncation`` (without it they are terminal).
         buffer_size: replay capacity in transitions (thesis: 10^6).
         obs_dtype: storage dtype of buffered observations: "float32", "bfloat16" or "float16".
         learning_starts: stored transitions before gradient steps begin; until then actions are
@@ -119,6 +122,13 @@ class SACConfig:
             ``training/episodes``.
         grad_updates_per_step: gradient steps per epoch (per ``num_envs`` new transitions).
         target_entropy: entropy target Hbar of the temperature loss; None means -|A|.
+        alpha_loss: the temperature loss's form, `mjxassembly.sac.losses.alpha_loss`:
+            "log_alpha" (default, as SB3) or "alpha" (Eq. 18 as written, as Brax).
+        update_order: the order of one gradient step's updates. "sequential" (default, as
+            Haarnoja et al.'s Alg. 1 and SB3): the critics, then the actor on the updated
+            critics, then the temperature on the actor's sample. "simultaneous" (as Brax's
+            SAC): the temperature (on a policy sample of its own), the critics and the actor
+            each from the step's starting parameters and temperature.
         init_alpha: initial temperature alpha (> 0).
         log_std_bounds: (min, max) of the actor's log standard deviation.
         episode_length: time limit in env steps: longer episodes are truncated (bootstrapped)
@@ -156,6 +166,7 @@ class SACConfig:
     tau: float = 0.02
     reward_scale: float = 1.0
     bootstrap_truncation: bool = True
+    mask_truncated: bool = False
     buffer_size: int = 1_000_000
     obs_dtype: str = "float32"
     learning_starts: int = 1_000
@@ -163,6 +174,8 @@ class SACConfig:
     scripted_fraction: float = 0.0
     grad_updates_per_step: int = 1
     target_entropy: float | None = None
+    alpha_loss: str = "log_alpha"
+    update_order: str = "sequential"
     init_alpha: float = 1.0
     log_std_bounds: tuple[float, float] = (-5.0, 2.0)
     episode_length: int = 1_000
@@ -185,8 +198,16 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        if not isinstance(self.fused_optimizer, (bool, np.bool_)):
-            fail(f"fused_optimizer must be a bool, got {self.fused_optimizer!r}")
+        for name in ("fused_optimizer", "bootstrap_truncation", "mask_truncated"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                fail(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.mask_truncated and not self.bootstrap_truncation:
+            fail("mask_truncated leaves bootstrapped time-limit transitions out of the critic "
+                 "loss; with bootstrap_truncation=False they are terminal: set one of them")
+        if self.alpha_loss not in ("log_alpha", "alpha"):
+            fail(f"alpha_loss must be 'log_alpha' or 'alpha', got {self.alpha_loss!r}")
+        if self.update_order not in ("sequential", "simultaneous"):
+            fail(f"update_order must be 'sequential' or 'simultaneous', got {self.update_order!r}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "max_checkpoints",
@@ -665,8 +686,10 @@ class Trainer:
         c = self.config
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
         batch, key = inputs
-        key_next, key_pi = jax.random.split(key)
         shape = (c.batch_size, self.networks.action_size)
+        if c.update_order == "simultaneous":
+            return self._simultaneous_step(carry, batch, key)
+        key_next, key_pi = jax.random.split(key)
         with jax.named_scope("critic_update"):
             critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
             (critic_loss, aux), grads = critic_grad_fn(
@@ -687,7 +710,7 @@ class Trainer:
 
         with jax.named_scope("alpha_update"):
             alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
-                log_alpha, log_prob, self.target_entropy
+                log_alpha, log_prob, self.target_entropy, c.alpha_loss
             )
             update, alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
             log_alpha = optax.apply_updates(log_alpha, update)
@@ -699,6 +722,50 @@ class Trainer:
             alpha=jnp.exp(log_alpha), entropy=-jnp.mean(log_prob), q=aux.q, target_q=aux.target_q,
         )
         return (actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha), metrics
+
+    def _simultaneous_step(self, carry: tuple, batch: replay.Transition, key: jax.Array):
+        """`_gradient_step` with ``update_order="simultaneous"``: temperature, critics and actor
+        each computed from the step's starting parameters (the order of Brax's SAC)."""
+        c = self.config
+        actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
+        key_alpha, key_next, key_pi = jax.random.split(key, 3)
+        shape = (c.batch_size, self.networks.action_size)
+        with jax.named_scope("alpha_update"):
+            mean, log_std = self.networks.actor_apply(actor, batch.obs)
+            alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
+            alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
+                log_alpha, alpha_log_prob, self.target_entropy, c.alpha_loss
+            )
+            update, new_alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
+            new_log_alpha = optax.apply_updates(log_alpha, update)
+
+        with jax.named_scope("critic_update"):
+            critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
+            (critic_loss, aux), grads = critic_grad_fn(
+                critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
+                networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
+            )
+            updates, new_critic_opt = self.critic_opt.update(grads, critic_opt, critic)
+            new_critic = optax.apply_updates(critic, updates)
+
+        with jax.named_scope("actor_update"):
+            actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
+            (actor_loss, log_prob), grads = actor_grad_fn(
+                actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
+                networks=self.networks,
+            )
+            updates, new_actor_opt = self.actor_opt.update(grads, actor_opt, actor)
+            new_actor = optax.apply_updates(actor, updates)
+
+        with jax.named_scope("target_update"):
+            new_target = losses.polyak_update(target, new_critic, c.tau)
+        metrics = dict(
+            critic_loss=critic_loss, actor_loss=actor_loss, alpha_loss=alpha_loss,
+            alpha=jnp.exp(new_log_alpha), entropy=-jnp.mean(log_prob), q=aux.q,
+            target_q=aux.target_q,
+        )
+        return (new_actor, new_critic, new_target, new_actor_opt, new_critic_opt, new_alpha_opt,
+                new_log_alpha), metrics
 
     # ----- one epoch -------------------------------------------------------------------------
 
@@ -758,10 +825,10 @@ class Trainer:
             terminal = done & ~truncated
             # A self-resetting env's obs after `done` is the new episode's: bootstrap through the
             # true successor in info["next_obs"] if the env provides it, else drop truncated rows
-            # from the critic loss.
+            # from the critic loss (as mask_truncated does for any env).
             next_obs = nxt.info.get("next_obs", nxt.obs)
             weight = jnp.ones_like(done)
-            if self.self_resetting and "next_obs" not in nxt.info:
+            if c.mask_truncated or (self.self_resetting and "next_obs" not in nxt.info):
                 weight = ~truncated
             transition = replay.Transition(
                 obs=obs, action=action, reward=nxt.reward,
