@@ -157,6 +157,7 @@ def _our_config(env, episode_length, args) -> SACConfig:
         update_order=args.update_order,
         alpha_loss=args.alpha_loss,
         mask_truncated=args.mask_truncated,
+        merged_passes=args.merged_passes,
     )
 
 
@@ -413,6 +414,9 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
+    p.add_argument("--merged-passes", action="store_true",
+                   help="ours with SACConfig.merged_passes (one actor pass on [s; s'], the target "
+                        "and online critics as one stack of four)")
     p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")

@@ -152,6 +152,12 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
+        merged_passes: compute a gradient step's network passes in fewer, larger kernels: the
+            actor once on ``[s; s']`` for the next action and the actor loss (one ``vjp``), and
+            the target and online critics of the critic loss as one stack of four. The same
+            arithmetic per row (the zero cotangents of the unused halves add FLOPs); for a
+            launch-bound GPU. Plain MLP critics (no ``set_slice``) and
+            ``update_order="sequential"`` only.
     """
 
     num_envs: int = 1
@@ -189,6 +195,7 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
+    merged_passes: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -198,7 +205,7 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        for name in ("fused_optimizer", "bootstrap_truncation", "mask_truncated"):
+        for name in ("fused_optimizer", "bootstrap_truncation", "mask_truncated", "merged_passes"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 fail(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.mask_truncated and not self.bootstrap_truncation:
@@ -208,6 +215,9 @@ class SACConfig:
             fail(f"alpha_loss must be 'log_alpha' or 'alpha', got {self.alpha_loss!r}")
         if self.update_order not in ("sequential", "simultaneous"):
             fail(f"update_order must be 'sequential' or 'simultaneous', got {self.update_order!r}")
+        if self.merged_passes and (self.update_order != "sequential" or self.set_slice):
+            fail("merged_passes needs update_order='sequential' and the plain MLP critics "
+                 f"(set_slice ()), got {self.update_order!r} and {tuple(self.set_slice)}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "max_checkpoints",
@@ -513,6 +523,21 @@ def _select(mask: jax.Array, new: Any, old: Any) -> Any:
     return jax.tree.map(where, new, old)
 
 
+def _adam_step(opt: optax.GradientTransformation, grads: Any, opt_state: Any, params: Any):
+    """One optimiser step: ``(params, opt_state)`` after it."""
+    updates, opt_state = opt.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
+
+
+def _step_metrics(critic_loss, actor_loss, alpha_loss, log_alpha, log_prob, aux) -> dict:
+    """A gradient step's `_UPDATE_METRICS` (``log_alpha`` after the step, ``log_prob`` of the
+    actor loss's samples)."""
+    return dict(
+        critic_loss=critic_loss, actor_loss=actor_loss, alpha_loss=alpha_loss,
+        alpha=jnp.exp(log_alpha), entropy=-jnp.mean(log_prob), q=aux.q, target_q=aux.target_q,
+    )
+
+
 def _tree_finite(tree: Any) -> jax.Array:
     leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]
     return jnp.logical_and.reduce(jnp.stack(leaves))
@@ -689,6 +714,8 @@ class Trainer:
         shape = (c.batch_size, self.networks.action_size)
         if c.update_order == "simultaneous":
             return self._simultaneous_step(carry, batch, key)
+        if c.merged_passes:
+            return self._merged_step(carry, batch, key)
         key_next, key_pi = jax.random.split(key)
         with jax.named_scope("critic_update"):
             critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
@@ -696,8 +723,7 @@ class Trainer:
                 critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
                 networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
             )
-            updates, critic_opt = self.critic_opt.update(grads, critic_opt, critic)
-            critic = optax.apply_updates(critic, updates)
+            critic, critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
 
         with jax.named_scope("actor_update"):
             actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
@@ -705,22 +731,67 @@ class Trainer:
                 actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
                 networks=self.networks,
             )
-            updates, actor_opt = self.actor_opt.update(grads, actor_opt, actor)
-            actor = optax.apply_updates(actor, updates)
+            actor, actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
 
-        with jax.named_scope("alpha_update"):
-            alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
-                log_alpha, log_prob, self.target_entropy, c.alpha_loss
-            )
-            update, alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
-            log_alpha = optax.apply_updates(log_alpha, update)
-
+        alpha_loss, log_alpha, alpha_opt = self._alpha_update(log_alpha, alpha_opt, log_prob)
         with jax.named_scope("target_update"):
             target = losses.polyak_update(target, critic, c.tau)
-        metrics = dict(
-            critic_loss=critic_loss, actor_loss=actor_loss, alpha_loss=alpha_loss,
-            alpha=jnp.exp(log_alpha), entropy=-jnp.mean(log_prob), q=aux.q, target_q=aux.target_q,
-        )
+        metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, log_alpha, log_prob, aux)
+        return (actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha), metrics
+
+    def _alpha_update(self, log_alpha: jax.Array, alpha_opt: Any, log_prob: jax.Array):
+        """The temperature's Adam step on `losses.alpha_loss` of ``log_prob``:
+        ``(alpha_loss, log_alpha, alpha_opt)`` after it."""
+        with jax.named_scope("alpha_update"):
+            alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
+                log_alpha, log_prob, self.target_entropy, self.config.alpha_loss
+            )
+            log_alpha, alpha_opt = _adam_step(self.alpha_opt, grad, alpha_opt, log_alpha)
+        return alpha_loss, log_alpha, alpha_opt
+
+    def _merged_step(self, carry: tuple, batch: replay.Transition, key: jax.Array):
+        """`_gradient_step` with ``merged_passes``: the same updates in the same order, from
+        fewer network passes (one actor pass on ``[s; s']``, one critic pass of four)."""
+        c, nets = self.config, self.networks
+        actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
+        key_next, key_pi = jax.random.split(key)
+        b = c.batch_size
+        shape = (b, nets.action_size)
+        with jax.named_scope("actor_pass"):
+            both = jnp.concatenate([batch.obs, batch.next_obs], axis=0)
+            (mean2, log_std2), actor_vjp = jax.vjp(lambda p: nets.actor_apply(p, both), actor)
+            next_action, next_log_prob = jax.lax.stop_gradient(sample_squashed(
+                mean2[b:], log_std2[b:], jax.random.normal(key_next, shape)))
+
+        with jax.named_scope("critic_update"):
+            obs4 = jnp.stack([batch.next_obs, batch.next_obs, batch.obs, batch.obs])
+            act4 = jnp.stack([next_action, next_action, batch.action, batch.action])
+
+            def critic_loss(online):
+                stacked = jax.tree.map(
+                    lambda t, o: jnp.concatenate([jax.lax.stop_gradient(t), o], axis=0), target, online)
+                q4 = nets.stacked_critic_apply(stacked, obs4, act4)  # [B, 4]: target twins, online twins
+                return losses.critic_loss_of(
+                    q4[:, 2:], q4[:, :2], next_log_prob, log_alpha, batch,
+                    discount=c.discount, reward_scale=c.reward_scale)
+
+            (critic_loss, aux), grads = jax.value_and_grad(critic_loss, has_aux=True)(critic)
+            critic, critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
+
+        with jax.named_scope("actor_update"):
+            actor_grad_fn = jax.value_and_grad(losses.actor_loss_of, argnums=(0, 1), has_aux=True)
+            (actor_loss, log_prob), (d_mean, d_log_std) = actor_grad_fn(
+                mean2[:b], log_std2[:b], critic, log_alpha, batch.obs,
+                jax.random.normal(key_pi, shape), networks=nets,
+            )
+            pad = lambda d: jnp.concatenate([d, jnp.zeros_like(d)], axis=0)  # noqa: E731
+            grads = actor_vjp((pad(d_mean), pad(d_log_std)))[0]
+            actor, actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
+
+        alpha_loss, log_alpha, alpha_opt = self._alpha_update(log_alpha, alpha_opt, log_prob)
+        with jax.named_scope("target_update"):
+            target = losses.polyak_update(target, critic, c.tau)
+        metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, log_alpha, log_prob, aux)
         return (actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha), metrics
 
     def _simultaneous_step(self, carry: tuple, batch: replay.Transition, key: jax.Array):
@@ -730,14 +801,9 @@ class Trainer:
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
         key_alpha, key_next, key_pi = jax.random.split(key, 3)
         shape = (c.batch_size, self.networks.action_size)
-        with jax.named_scope("alpha_update"):
-            mean, log_std = self.networks.actor_apply(actor, batch.obs)
-            alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
-            alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
-                log_alpha, alpha_log_prob, self.target_entropy, c.alpha_loss
-            )
-            update, new_alpha_opt = self.alpha_opt.update(grad, alpha_opt, log_alpha)
-            new_log_alpha = optax.apply_updates(log_alpha, update)
+        mean, log_std = self.networks.actor_apply(actor, batch.obs)
+        alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
+        alpha_loss, new_log_alpha, new_alpha_opt = self._alpha_update(log_alpha, alpha_opt, alpha_log_prob)
 
         with jax.named_scope("critic_update"):
             critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
@@ -745,8 +811,7 @@ class Trainer:
                 critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
                 networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
             )
-            updates, new_critic_opt = self.critic_opt.update(grads, critic_opt, critic)
-            new_critic = optax.apply_updates(critic, updates)
+            new_critic, new_critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
 
         with jax.named_scope("actor_update"):
             actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
@@ -754,16 +819,11 @@ class Trainer:
                 actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
                 networks=self.networks,
             )
-            updates, new_actor_opt = self.actor_opt.update(grads, actor_opt, actor)
-            new_actor = optax.apply_updates(actor, updates)
+            new_actor, new_actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
 
         with jax.named_scope("target_update"):
             new_target = losses.polyak_update(target, new_critic, c.tau)
-        metrics = dict(
-            critic_loss=critic_loss, actor_loss=actor_loss, alpha_loss=alpha_loss,
-            alpha=jnp.exp(new_log_alpha), entropy=-jnp.mean(log_prob), q=aux.q,
-            target_q=aux.target_q,
-        )
+        metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, new_log_alpha, log_prob, aux)
         return (new_actor, new_critic, new_target, new_actor_opt, new_critic_opt, new_alpha_opt,
                 new_log_alpha), metrics
 
