@@ -717,27 +717,38 @@ class Trainer:
         if c.merged_passes:
             return self._merged_step(carry, batch, key)
         key_next, key_pi = jax.random.split(key)
-        with jax.named_scope("critic_update"):
-            critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
-            (critic_loss, aux), grads = critic_grad_fn(
-                critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
-                networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
-            )
-            critic, critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
-
-        with jax.named_scope("actor_update"):
-            actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
-            (actor_loss, log_prob), grads = actor_grad_fn(
-                actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
-                networks=self.networks,
-            )
-            actor, actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
-
+        critic_loss, aux, critic, critic_opt = self._critic_update(
+            critic, critic_opt, target, actor, log_alpha, batch, jax.random.normal(key_next, shape))
+        actor_loss, log_prob, actor, actor_opt = self._actor_update(
+            actor, actor_opt, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape))
         alpha_loss, log_alpha, alpha_opt = self._alpha_update(log_alpha, alpha_opt, log_prob)
         with jax.named_scope("target_update"):
             target = losses.polyak_update(target, critic, c.tau)
         metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, log_alpha, log_prob, aux)
         return (actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha), metrics
+
+    def _critic_update(self, critic, critic_opt, target, actor, log_alpha, batch, next_noise):
+        """The critics' Adam step on `losses.critic_loss`:
+        ``(critic_loss, aux, critic, critic_opt)`` after it."""
+        c = self.config
+        with jax.named_scope("critic_update"):
+            critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
+            (critic_loss, aux), grads = critic_grad_fn(
+                critic, target, actor, log_alpha, batch, next_noise,
+                networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
+            )
+            critic, critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
+        return critic_loss, aux, critic, critic_opt
+
+    def _actor_update(self, actor, actor_opt, critic, log_alpha, obs, noise):
+        """The actor's Adam step on `losses.actor_loss` against ``critic``:
+        ``(actor_loss, log_prob, actor, actor_opt)`` after it."""
+        with jax.named_scope("actor_update"):
+            actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
+            (actor_loss, log_prob), grads = actor_grad_fn(
+                actor, critic, log_alpha, obs, noise, networks=self.networks)
+            actor, actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
+        return actor_loss, log_prob, actor, actor_opt
 
     def _alpha_update(self, log_alpha: jax.Array, alpha_opt: Any, log_prob: jax.Array):
         """The temperature's Adam step on `losses.alpha_loss` of ``log_prob``:
@@ -805,22 +816,11 @@ class Trainer:
         alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
         alpha_loss, new_log_alpha, new_alpha_opt = self._alpha_update(log_alpha, alpha_opt, alpha_log_prob)
 
-        with jax.named_scope("critic_update"):
-            critic_grad_fn = jax.value_and_grad(losses.critic_loss, has_aux=True)
-            (critic_loss, aux), grads = critic_grad_fn(
-                critic, target, actor, log_alpha, batch, jax.random.normal(key_next, shape),
-                networks=self.networks, discount=c.discount, reward_scale=c.reward_scale,
-            )
-            new_critic, new_critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
-
-        with jax.named_scope("actor_update"):
-            actor_grad_fn = jax.value_and_grad(losses.actor_loss, has_aux=True)
-            (actor_loss, log_prob), grads = actor_grad_fn(
-                actor, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape),
-                networks=self.networks,
-            )
-            new_actor, new_actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
-
+        critic_loss, aux, new_critic, new_critic_opt = self._critic_update(
+            critic, critic_opt, target, actor, log_alpha, batch, jax.random.normal(key_next, shape))
+        # the actor reads the critics from before this step's update
+        actor_loss, log_prob, new_actor, new_actor_opt = self._actor_update(
+            actor, actor_opt, critic, log_alpha, batch.obs, jax.random.normal(key_pi, shape))
         with jax.named_scope("target_update"):
             new_target = losses.polyak_update(target, new_critic, c.tau)
         metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, new_log_alpha, log_prob, aux)
