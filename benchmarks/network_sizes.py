@@ -31,6 +31,7 @@ compiles at once took 335-339 s on an H200). On a 2-core CPU, run them one after
 default).
 
     python benchmarks/network_sizes.py --parallel 3 --seeds 0 1 2 --sizes 400x300 --steps 300000 --time-budget 540 --out runs/netsizes
+    python benchmarks/network_sizes.py --parallel 6 --per-size --stop-at-30 --scripted-explore 0.5 --steps 100000 --time-budget 950 --out runs/netsizes  # GPU rows
 
 ``--time-budget`` (s from the script's start, compile included): a run stops cleanly at the
 last chunk that fits; later runs are skipped and reported as not run. Results merge into
@@ -206,8 +207,9 @@ def run_parallel(parser, args, results: dict, deadline, results_path: Path, laun
     ``results_path``, after each) and its CSV into ``args.out`` as it ends. With
     ``args.per_size`` a child runs one size with all the seeds in turn (one compile per size).
     A child that fails is reported with its log and the rest go on (a per-size child's seeds
-    that did finish are kept); runs not started by the deadline are reported as not run. ``launch(argv, env, log)`` starts a child (default `subprocess.Popen`) and
-    returns an object with ``poll()``; tests pass their own. Returns ``results``."""
+    that did finish are kept); runs not started by the deadline are reported as not run.
+    ``launch(argv, env, log)`` starts a child (default `subprocess.Popen`) and returns an
+    object with ``poll()``; tests pass their own. Returns ``results``."""
     import os
     import shutil
     import subprocess
