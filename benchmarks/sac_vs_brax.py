@@ -6,8 +6,8 @@ scale, replay size, steps before learning, gradient steps per env step, evaluati
 episode length; the temperature uses Brax's fixed choices on both sides (Adam at 3e-4, target
 entropy -|A|/2). Remaining differences, by design of each library: Brax fills the buffer with
 its policy, we with uniform random actions (``--prefill policy`` does as Brax); Brax
-parameterises the std by softplus, we clamp a log-std (``--log-std-bounds`` moves ours'
-initial std); Brax computes a gradient step's three updates from its starting parameters, we
+parameterises the std by softplus, we clamp a log-std (``--std-param softplus`` does as Brax;
+``--log-std-bounds`` moves ours' initial std); Brax computes a gradient step's three updates from its starting parameters, we
 one after another (``--update-order simultaneous`` does as Brax); Brax's temperature loss is
 Eq. 18 in alpha, ours in log alpha (``--alpha-loss alpha``); Brax leaves time-limit transitions
 out of the critic loss, we bootstrap them (``--mask-truncated``); Brax's ``AutoResetWrapper``
@@ -158,6 +158,7 @@ def _our_config(env, episode_length, args) -> SACConfig:
         alpha_loss=args.alpha_loss,
         mask_truncated=args.mask_truncated,
         merged_passes=args.merged_passes,
+        std_param=args.std_param,
     )
 
 
@@ -420,6 +421,8 @@ def main(argv=None):
     p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")
+    p.add_argument("--std-param", choices=("log", "softplus"), default="log",
+                   help="ours' SACConfig.std_param: the actor's std head (Brax: softplus)")
     p.add_argument("--prefill", choices=("uniform", "policy"), default="uniform",
                    help="ours' SACConfig.prefill: actions before --learning-starts (Brax: its policy)")
     p.add_argument("--update-order", choices=("sequential", "simultaneous"), default="sequential",

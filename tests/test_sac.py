@@ -924,3 +924,20 @@ def test_stacked_critic_apply_runs_each_critic_on_its_own_input():
     np.testing.assert_allclose(q4[:, 2:], nets.critic_apply(p2, obs[1], act[1]), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="plain TwinCritic"):
         make_networks(8, 2, set_slice=(2, 2, 3)).stacked_critic_apply(stacked, obs, act)
+
+
+def test_softplus_std_head_is_brax_s():
+    # std_param="softplus" (Brax's head): std = softplus(raw) + 0.001, so a zero last layer gives
+    # log(log 2 + 0.001) = -0.3651 for every action; the default clamps into log_std_bounds.
+    nets = make_networks(5, 3, hidden_sizes=(8,), std_param="softplus")
+    actor_params, _ = nets.init(jax.random.PRNGKey(0))
+    zeroed = jax.tree_util.tree_map_with_path(
+        lambda path, x: jnp.zeros_like(x) if "Dense_1" in jax.tree_util.keystr(path) else x, actor_params)
+    _, log_std = nets.actor_apply(zeroed, jnp.ones((4, 5)))
+    np.testing.assert_allclose(log_std, np.log(np.log(2.0) + 0.001), rtol=1e-6)
+    _, log_std = make_networks(5, 3, hidden_sizes=(8,)).actor_apply(zeroed, jnp.ones((4, 5)))
+    np.testing.assert_allclose(log_std, -1.5, rtol=1e-6)  # midpoint of (-5, 2)
+    with pytest.raises(ValueError, match="std_param"):
+        make_networks(5, 3, std_param="exp")
+    with pytest.raises(ValueError, match="std_param"):
+        SACConfig(std_param="exp")

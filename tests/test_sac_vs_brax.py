@@ -115,7 +115,7 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
         num_evals=2, eval_envs=4, seed=0, fused_optimizer=False, log_std_bounds=[-5.0, 2.0],
         prefill="uniform", update_order="sequential", alpha_loss="log_alpha", mask_truncated=False,
-        merged_passes=False)
+        merged_passes=False, std_param="log")
 
     class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
         def step(self, state, action):  # of its input (Brax's evaluator adds "reward")

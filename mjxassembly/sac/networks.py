@@ -106,7 +106,10 @@ class Actor(nn.Module):
 
     ``__call__(obs [..., O]) -> (mean [..., A], log_std [..., A])``. The log standard deviation
     is squashed smoothly into ``[log_std_min, log_std_max]`` (a clamp that keeps a gradient,
-    unlike ``clip``), so the policy can neither collapse to a Dirac nor explode.
+    unlike ``clip``), so the policy can neither collapse to a Dirac nor explode
+    (``std_param="log"``, default). ``std_param="softplus"`` is Brax's SAC head instead:
+    ``std = softplus(raw) + 0.001`` (0.69 at ``raw = 0``), bounded below only; the bounds are
+    then unused.
     """
 
     action_size: int
@@ -115,6 +118,7 @@ class Actor(nn.Module):
     log_std_max: float
     set_slice: SetSlice | tuple[()] = ()
     set_hidden_sizes: Sequence[int] = (64, 64)
+    std_param: str = "log"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -123,9 +127,18 @@ class Actor(nn.Module):
             x = SetEncoder(self.set_slice, self.set_hidden_sizes)(x)
         out = MLP(self.hidden_sizes, 2 * self.action_size)(x)
         mean, raw_log_std = jnp.split(out, 2, axis=-1)
+        if self.std_param == "softplus":
+            return mean, jnp.log(jax.nn.softplus(raw_log_std) + SOFTPLUS_MIN_STD)
         half_range = 0.5 * (self.log_std_max - self.log_std_min)
         log_std = self.log_std_min + half_range * (jnp.tanh(raw_log_std) + 1.0)
         return mean, log_std
+
+
+SOFTPLUS_MIN_STD = 0.001
+"""The floor of ``Actor(std_param="softplus")``'s std (Brax's ``NormalTanhDistribution`` min_std)."""
+
+STD_PARAMS = ("log", "softplus")
+"""`Actor` std heads: a clamped log-std (ours) or Brax's softplus."""
 
 
 class TwinCritic(nn.Module):
@@ -287,14 +300,18 @@ def make_networks(
     num_critics: int = 2,
     set_slice: Sequence[int] = (),
     set_hidden_sizes: Sequence[int] = (64, 64),
+    std_param: str = "log",
 ) -> SACNetworks:
     """Actor and twin critics with the same hidden layers (thesis Sec. 3.5.2: 400 x 300).
 
     ``set_slice`` ``(start, count, width)``: the observation entries ``start`` to
     ``start + count * width`` are ``count`` unordered rows, and actor and critics each read the
     observation through a `SetEncoder` (per-row layers ``set_hidden_sizes``); ``()`` (default)
-    feeds the flat observation to the MLPs, as the thesis.
+    feeds the flat observation to the MLPs, as the thesis. ``std_param``: the actor's std head
+    (`Actor`).
     """
+    if std_param not in STD_PARAMS:
+        raise ValueError(f"std_param must be one of {STD_PARAMS}, got {std_param!r}")
     if observation_size <= 0 or action_size <= 0:
         raise ValueError(
             f"observation_size and action_size must be positive, got {observation_size}, "
@@ -309,7 +326,7 @@ def make_networks(
     critic = (SetTwinCritic(hidden, num_critics, set_slice, set_hidden) if set_slice
               else TwinCritic(hidden, num_critics))
     return SACNetworks(
-        actor=Actor(action_size, hidden, float(lo), float(hi), set_slice, set_hidden),
+        actor=Actor(action_size, hidden, float(lo), float(hi), set_slice, set_hidden, std_param),
         critic=critic,
         observation_size=int(observation_size),
         action_size=int(action_size),

@@ -60,6 +60,7 @@ from mjxassembly import sharding
 from mjxassembly.sac import buffer as replay
 from mjxassembly.sac import losses
 from mjxassembly.sac.networks import (
+    STD_PARAMS,
     Params,
     SACNetworks,
     check_set_slice,
@@ -131,6 +132,9 @@ class SACConfig:
             each from the step's starting parameters and temperature.
         init_alpha: initial temperature alpha (> 0).
         log_std_bounds: (min, max) of the actor's log standard deviation.
+        std_param: the actor's std head: "log" (default, a log-std clamped smoothly into
+            ``log_std_bounds``) or "softplus" (Brax's: ``softplus(raw) + 0.001``, 0.69 at
+            the start; the bounds are unused).
         episode_length: time limit in env steps: longer episodes are truncated (bootstrapped)
             by the trainer unless the env resets itself; evaluation rollouts run this long.
         success_window: episodes in the success-rate window of the LR strategy (thesis: 100).
@@ -184,6 +188,7 @@ class SACConfig:
     update_order: str = "sequential"
     init_alpha: float = 1.0
     log_std_bounds: tuple[float, float] = (-5.0, 2.0)
+    std_param: str = "log"
     episode_length: int = 1_000
     success_window: int = 100
     lr_thresholds: tuple[float, ...] = (0.75, 0.95)
@@ -211,6 +216,8 @@ class SACConfig:
         if self.mask_truncated and not self.bootstrap_truncation:
             fail("mask_truncated leaves bootstrapped time-limit transitions out of the critic "
                  "loss; with bootstrap_truncation=False they are terminal: set one of them")
+        if self.std_param not in STD_PARAMS:
+            fail(f"std_param must be one of {STD_PARAMS}, got {self.std_param!r}")
         if self.alpha_loss not in ("log_alpha", "alpha"):
             fail(f"alpha_loss must be 'log_alpha' or 'alpha', got {self.alpha_loss!r}")
         if self.update_order not in ("sequential", "simultaneous"):
@@ -294,6 +301,7 @@ def networks_for(config: SACConfig, observation_size: int, action_size: int) -> 
     return make_networks(
         observation_size, action_size, config.hidden_sizes, config.log_std_bounds,
         set_slice=config.set_slice, set_hidden_sizes=config.set_hidden_sizes,
+        std_param=config.std_param,
     )
 
 
