@@ -7,11 +7,12 @@ episode length; the temperature uses Brax's fixed choices on both sides (Adam at
 entropy -|A|/2). Remaining differences, by design of each library: Brax fills the buffer with
 its policy, we with uniform random actions (``--prefill policy`` does as Brax); Brax
 parameterises the std by softplus, we clamp a log-std (``--std-param softplus`` does as Brax;
-``--log-std-bounds`` moves ours' initial std); Brax computes a gradient step's three updates from its starting parameters, we
-one after another (``--update-order simultaneous`` does as Brax); Brax's temperature loss is
-Eq. 18 in alpha, ours in log alpha (``--alpha-loss alpha``); Brax leaves time-limit transitions
-out of the critic loss, we bootstrap them (``--mask-truncated``); Brax's ``AutoResetWrapper``
-restarts an env from its first state, ours draws a fresh start.
+``--log-std-bounds`` moves ours' initial std); Brax computes a gradient step's three updates
+from its starting parameters, we one after another (``--update-order simultaneous`` does as
+Brax); Brax's temperature loss is Eq. 18 in alpha, ours in log alpha (``--alpha-loss alpha``);
+Brax leaves time-limit transitions out of the critic loss, we bootstrap them
+(``--mask-truncated``); Brax's ``AutoResetWrapper`` restarts an env from its first state, ours
+draws a fresh start.
 
 Throughput excludes compilation and counts only training with gradient steps on both
 sides: Brax's is the mean ``training/sps`` of its epochs after the first (which includes the
@@ -151,15 +152,13 @@ def _our_config(env, episode_length, args) -> SACConfig:
         num_eval_envs=args.eval_envs,
         obs_dtype=args.obs_dtype,
         seed=args.seed,
-        fused_optimizer=args.fused_optimizer,
-        log_std_bounds=tuple(args.log_std_bounds),
-        prefill=args.prefill,
-        update_order=args.update_order,
-        alpha_loss=args.alpha_loss,
-        mask_truncated=args.mask_truncated,
-        merged_passes=args.merged_passes,
-        std_param=args.std_param,
+        **{name: getattr(args, name) for name in OUR_OPTIONS},
     )
+
+
+OUR_OPTIONS = ("fused_optimizer", "merged_passes", "log_std_bounds", "std_param", "prefill",
+               "update_order", "alpha_loss", "mask_truncated")
+"""`SACConfig` fields set from the options of the same name that only our side has."""
 
 
 def training_rate(chunks, learning_starts: int, num_envs: int) -> float:

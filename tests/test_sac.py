@@ -533,6 +533,28 @@ def test_mask_truncated_leaves_time_limit_rows_out_of_the_critic_loss():
         np.testing.assert_array_equal(data.weight, weight)
 
 
+def _step_inputs(trainer, obs_dtype="float32", terminal_and_masked_rows=False):
+    """``(state, carry, batch)`` for calling ``trainer._gradient_step`` directly: the initial
+    state's parameters and optimiser states, and a random batch of 8 transitions (with
+    ``terminal_and_masked_rows``, some rows terminal and row 2 masked out)."""
+    s = trainer.init(jax.random.PRNGKey(0))
+    obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
+    k = jax.random.split(jax.random.PRNGKey(1), 5)
+    discount, weight = jnp.ones(8), jnp.ones(8)
+    if terminal_and_masked_rows:
+        discount = (jax.random.uniform(k[3], (8,)) > 0.3).astype(jnp.float32)
+        weight = weight.at[2].set(0.0)
+    batch = replay.Transition(
+        obs=jax.random.normal(k[0], (8, obs_size)).astype(obs_dtype),
+        action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
+        reward=jax.random.normal(k[2], (8,)), discount=discount, weight=weight,
+        next_obs=jax.random.normal(k[4], (8, obs_size)).astype(obs_dtype),
+    )
+    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
+             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
+    return s, carry, batch
+
+
 def test_simultaneous_update_order_computes_every_update_from_the_starting_parameters():
     # update_order="simultaneous" (Brax's order): one gradient step equals Adam on each loss's
     # gradient at the step's starting actor, critics and temperature, with the keys split in
@@ -544,16 +566,8 @@ def test_simultaneous_update_order_computes_every_update_from_the_starting_param
                        buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000)
     env = SelfResettingEnv()
     trainer = get_trainer(env, dataclasses.replace(config, update_order="simultaneous"))
-    s = trainer.init(jax.random.PRNGKey(0))
-    obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
-    k = jax.random.split(jax.random.PRNGKey(1), 4)
-    batch = replay.Transition(
-        obs=jax.random.normal(k[0], (8, obs_size)), action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
-        reward=jax.random.normal(k[2], (8,)), discount=jnp.ones(8), weight=jnp.ones(8),
-        next_obs=jax.random.normal(k[3], (8, obs_size)),
-    )
-    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
-             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
+    s, carry, batch = _step_inputs(trainer)
+    act_size = trainer.networks.action_size
     key = jax.random.PRNGKey(2)
     (actor, critic, _, _, _, _, log_alpha), _ = trainer._gradient_step(carry, (batch, key))
 
@@ -582,7 +596,7 @@ def test_simultaneous_update_order_computes_every_update_from_the_starting_param
     close(log_alpha, want_alpha)
 
     sequential = get_trainer(env, config)
-    (seq_actor, seq_critic, *_), _ = sequential._gradient_step(carry, (batch, key))
+    (seq_actor, *_), _ = sequential._gradient_step(carry, (batch, key))
     moved = lambda a, b: max(float(np.abs(x - y).max()) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))  # noqa: E731
     assert moved(seq_actor, want_actor) > 1e-6, "the sequential actor should read the updated critics"
 
@@ -889,18 +903,7 @@ def test_merged_passes_give_the_plain_gradient_step(obs_dtype):
     env = SelfResettingEnv()
     plain = get_trainer(env, config)
     merged = get_trainer(env, dataclasses.replace(config, merged_passes=True))
-    s = plain.init(jax.random.PRNGKey(0))
-    nets = plain.networks
-    k = jax.random.split(jax.random.PRNGKey(1), 5)
-    dtype = jnp.dtype(obs_dtype)
-    batch = replay.Transition(
-        obs=jax.random.normal(k[0], (8, nets.observation_size)).astype(dtype),
-        action=jnp.tanh(jax.random.normal(k[1], (8, nets.action_size))),
-        reward=jax.random.normal(k[2], (8,)), discount=(jax.random.uniform(k[3], (8,)) > 0.3).astype(jnp.float32),
-        weight=jnp.ones(8).at[2].set(0.0), next_obs=jax.random.normal(k[4], (8, nets.observation_size)).astype(dtype),
-    )
-    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
-             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
+    s, carry, batch = _step_inputs(plain, obs_dtype, terminal_and_masked_rows=True)
     step = jax.jit(lambda t, c, b, key: t._gradient_step(c, (b, key)), static_argnums=0)
     want, want_m = step(plain, carry, batch, jax.random.PRNGKey(2))
     got, got_m = step(merged, carry, batch, jax.random.PRNGKey(2))

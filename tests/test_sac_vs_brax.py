@@ -7,6 +7,8 @@ import math
 import pytest
 from script_modules import load
 
+from mjxassembly.sac import SACConfig
+
 svb = load("benchmarks/sac_vs_brax.py")
 
 SETTINGS = {"env": "installation", "steps": 32768, "num_envs": 256, "grad_updates": 32,
@@ -113,9 +115,8 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
     args = argparse.Namespace(
         steps=256, num_envs=4, grad_updates=1, batch_size=16, hidden=[8, 8], lr=1e-3,
         discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
-        num_evals=2, eval_envs=4, seed=0, fused_optimizer=False, log_std_bounds=[-5.0, 2.0],
-        prefill="uniform", update_order="sequential", alpha_loss="log_alpha", mask_truncated=False,
-        merged_passes=False, std_param="log")
+        num_evals=2, eval_envs=4, seed=0,
+        **{name: getattr(SACConfig(), name) for name in svb.OUR_OPTIONS})  # ours: the defaults
 
     class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
         def step(self, state, action):  # of its input (Brax's evaluator adds "reward")

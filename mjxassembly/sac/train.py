@@ -216,12 +216,11 @@ class SACConfig:
         if self.mask_truncated and not self.bootstrap_truncation:
             fail("mask_truncated leaves bootstrapped time-limit transitions out of the critic "
                  "loss; with bootstrap_truncation=False they are terminal: set one of them")
-        if self.std_param not in STD_PARAMS:
-            fail(f"std_param must be one of {STD_PARAMS}, got {self.std_param!r}")
-        if self.alpha_loss not in ("log_alpha", "alpha"):
-            fail(f"alpha_loss must be 'log_alpha' or 'alpha', got {self.alpha_loss!r}")
-        if self.update_order not in ("sequential", "simultaneous"):
-            fail(f"update_order must be 'sequential' or 'simultaneous', got {self.update_order!r}")
+        for name, choices in (("std_param", STD_PARAMS), ("alpha_loss", ("log_alpha", "alpha")),
+                              ("update_order", ("sequential", "simultaneous")),
+                              ("prefill", ("uniform", "policy"))):
+            if getattr(self, name) not in choices:
+                fail(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         if self.merged_passes and (self.update_order != "sequential" or self.set_slice):
             fail("merged_passes needs update_order='sequential' and the plain MLP critics "
                  f"(set_slice ()), got {self.update_order!r} and {tuple(self.set_slice)}")
@@ -266,8 +265,6 @@ class SACConfig:
         if not (isinstance(self.scripted_fraction, (int, float)) and not isinstance(self.scripted_fraction, bool)
                 and 0.0 <= self.scripted_fraction <= 1.0):
             fail(f"scripted_fraction must be in [0, 1], got {self.scripted_fraction!r}")
-        if self.prefill not in ("uniform", "policy"):
-            fail(f"prefill must be 'uniform' or 'policy', got {self.prefill!r}")
         if not 0.0 < self.tau <= 1.0:
             fail(f"tau must be in (0, 1], got {self.tau!r}")
         if not 0.0 <= self.discount <= 1.0:
@@ -717,13 +714,13 @@ class Trainer:
 
     def _gradient_step(self, carry: tuple, inputs: tuple[replay.Transition, jax.Array]):
         c = self.config
-        actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
         batch, key = inputs
-        shape = (c.batch_size, self.networks.action_size)
         if c.update_order == "simultaneous":
             return self._simultaneous_step(carry, batch, key)
         if c.merged_passes:
             return self._merged_step(carry, batch, key)
+        actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
+        shape = (c.batch_size, self.networks.action_size)
         key_next, key_pi = jax.random.split(key)
         critic_loss, aux, critic, critic_opt = self._critic_update(
             critic, critic_opt, target, actor, log_alpha, batch, jax.random.normal(key_next, shape))
