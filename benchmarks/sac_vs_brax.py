@@ -156,8 +156,8 @@ def _our_config(env, episode_length, args) -> SACConfig:
     )
 
 
-OUR_OPTIONS = ("fused_optimizer", "merged_passes", "log_std_bounds", "std_param", "prefill",
-               "update_order", "alpha_loss", "mask_truncated")
+OUR_OPTIONS = ("fused_optimizer", "log_std_bounds", "std_param", "prefill", "update_order",
+               "alpha_loss", "mask_truncated")
 """`SACConfig` fields set from the options of the same name that only our side has."""
 
 
@@ -414,9 +414,6 @@ def main(argv=None):
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
-    p.add_argument("--merged-passes", action="store_true",
-                   help="ours with SACConfig.merged_passes (one actor pass on [s; s'], the target "
-                        "and online critics as one stack of four)")
     p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")

@@ -42,13 +42,16 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-RETIRED_SAC_FIELDS = {"cond_free_epochs": (False,), "batched_critics": (True, False)}
+RETIRED_SAC_FIELDS = {"cond_free_epochs": (False,), "batched_critics": (True, False),
+                      "merged_passes": (False, True)}
 """`SACConfig` fields that runs saved and that are gone, with the values today's code can
 continue (the first is how it trains). ``cond_free_epochs``: a second chunk program without the
 epoch's two ``lax.cond``, removed when the H200 measured no gain. ``batched_critics``: the twin
 critics' layers as one batched matmul, now the only form; the per-critic form (False) has the
-same parameters, so its runs go on in the batched one (other float rounding). Both in
-benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
+same parameters, so its runs go on in the batched one (other float rounding).
+``merged_passes``: a gradient step from fewer, larger network passes, removed when the H100
+measured it 2 % slower; the same arithmetic and parameters, so its runs go on in the plain
+step (other float rounding). All in benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
 
 
 def upgrade_sac(fields: Mapping[str, Any], where: str = "run",

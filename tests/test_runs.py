@@ -91,9 +91,11 @@ def test_upgrade_sac_drops_retired_fields_at_the_value_runs_trained_with(pendulu
     assert runs.upgrade_sac(saved) == {"num_envs": 8} and "cond_free_epochs" in saved
     with pytest.raises(ValueError, match=r"runs/x: trained with SACConfig.cond_free_epochs=True"):
         runs.upgrade_sac({"cond_free_epochs": True}, "runs/x")
-    # batched_critics (f15df7b-19a7bd1 saved it): either form reads the same parameters
-    for value in (False, True):
-        assert runs.upgrade_sac({"num_envs": 8, "batched_critics": value}) == {"num_envs": 8}
+    # batched_critics (f15df7b-19a7bd1 saved it), merged_passes (eb8ba8c-27504d4): either form
+    # reads the same parameters
+    for name in ("batched_critics", "merged_passes"):
+        for value in (False, True):
+            assert runs.upgrade_sac({"num_envs": 8, name: value}) == {"num_envs": 8}
     # a resume of a run saved with the retired setting on stops with that message, nothing trained
     import shutil
     run_dir = tmp_path / "old"

@@ -418,8 +418,6 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"update_order": "brax"}, "update_order"),
         ({"mask_truncated": True, "bootstrap_truncation": False}, "mask_truncated"),
         ({"bootstrap_truncation": "off"}, "bootstrap_truncation must be a bool"),
-        ({"merged_passes": True, "update_order": "simultaneous"}, "merged_passes"),
-        ({"merged_passes": True, "set_slice": (0, 2, 3)}, "merged_passes"),
     ],
 )
 def test_config_validation(changes, message):
@@ -533,22 +531,17 @@ def test_mask_truncated_leaves_time_limit_rows_out_of_the_critic_loss():
         np.testing.assert_array_equal(data.weight, weight)
 
 
-def _step_inputs(trainer, obs_dtype="float32", terminal_and_masked_rows=False):
+def _step_inputs(trainer):
     """``(state, carry, batch)`` for calling ``trainer._gradient_step`` directly: the initial
-    state's parameters and optimiser states, and a random batch of 8 transitions (with
-    ``terminal_and_masked_rows``, some rows terminal and row 2 masked out)."""
+    state's parameters and optimiser states, and a random batch of 8 transitions."""
     s = trainer.init(jax.random.PRNGKey(0))
     obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
     k = jax.random.split(jax.random.PRNGKey(1), 5)
-    discount, weight = jnp.ones(8), jnp.ones(8)
-    if terminal_and_masked_rows:
-        discount = (jax.random.uniform(k[3], (8,)) > 0.3).astype(jnp.float32)
-        weight = weight.at[2].set(0.0)
     batch = replay.Transition(
-        obs=jax.random.normal(k[0], (8, obs_size)).astype(obs_dtype),
+        obs=jax.random.normal(k[0], (8, obs_size)),
         action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
-        reward=jax.random.normal(k[2], (8,)), discount=discount, weight=weight,
-        next_obs=jax.random.normal(k[4], (8, obs_size)).astype(obs_dtype),
+        reward=jax.random.normal(k[2], (8,)), discount=jnp.ones(8), weight=jnp.ones(8),
+        next_obs=jax.random.normal(k[4], (8, obs_size)),
     )
     carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
              s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
@@ -890,43 +883,6 @@ def test_reach_success_is_tracked_and_learned():
     assert metrics["eval/success_rate"] >= 0.9
     assert metrics["training/success_rate"] >= 0.75
     assert metrics["training/learning_rate"] < 1e-3  # the LR strategy kicked in
-
-
-@pytest.mark.parametrize("obs_dtype", ["float32", "bfloat16"])
-def test_merged_passes_give_the_plain_gradient_step(obs_dtype):
-    # SACConfig.merged_passes: one actor pass on [s; s'] and one critic pass of four stacked
-    # critics give the same step as the plain passes (updated parameters, optimiser states,
-    # temperature and metrics, to float32 rounding), with the same keys.
-    config = SACConfig(num_envs=2, num_timesteps=100, batch_size=8, hidden_sizes=(16, 8),
-                       buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000,
-                       obs_dtype=obs_dtype)
-    env = SelfResettingEnv()
-    plain = get_trainer(env, config)
-    merged = get_trainer(env, dataclasses.replace(config, merged_passes=True))
-    s, carry, batch = _step_inputs(plain, obs_dtype, terminal_and_masked_rows=True)
-    step = jax.jit(lambda t, c, b, key: t._gradient_step(c, (b, key)), static_argnums=0)
-    want, want_m = step(plain, carry, batch, jax.random.PRNGKey(2))
-    got, got_m = step(merged, carry, batch, jax.random.PRNGKey(2))
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=2e-5, atol=1e-6), got, want)
-    for name in want_m:
-        np.testing.assert_allclose(got_m[name], want_m[name], rtol=2e-5, atol=1e-6, err_msg=name)
-    assert float(jnp.abs(got[1]["params"]["kernel_0"] - s.critic_params["params"]["kernel_0"]).max()) > 1e-4
-
-
-def test_stacked_critic_apply_runs_each_critic_on_its_own_input():
-    nets = make_networks(5, 3, hidden_sizes=(8, 4))
-    _, p1 = nets.init(jax.random.PRNGKey(0))
-    _, p2 = nets.init(jax.random.PRNGKey(1))
-    obs = jax.random.normal(jax.random.PRNGKey(2), (2, 6, 5))
-    act = jax.random.normal(jax.random.PRNGKey(3), (2, 6, 3))
-    stacked = jax.tree.map(lambda a, b: jnp.concatenate([a, b], 0), p1, p2)
-    q4 = nets.stacked_critic_apply(stacked, jnp.stack([obs[0], obs[0], obs[1], obs[1]]),
-                                   jnp.stack([act[0], act[0], act[1], act[1]]))
-    assert q4.shape == (6, 4)
-    np.testing.assert_allclose(q4[:, :2], nets.critic_apply(p1, obs[0], act[0]), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(q4[:, 2:], nets.critic_apply(p2, obs[1], act[1]), rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="plain TwinCritic"):
-        make_networks(8, 2, set_slice=(2, 2, 3)).stacked_critic_apply(stacked, obs, act)
 
 
 def test_softplus_std_head_is_brax_s():

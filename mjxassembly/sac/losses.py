@@ -56,31 +56,14 @@ def critic_loss(
     Returns:
         ``(loss [], CriticAux)``.
     """
+    alpha = jnp.exp(log_alpha)
     next_mean, next_log_std = networks.actor_apply(actor_params, batch.next_obs)
     next_action, next_log_prob = sample_squashed(next_mean, next_log_std, next_noise)
     next_q = networks.critic_apply(target_critic_params, batch.next_obs, next_action)
-    q = networks.critic_apply(critic_params, batch.obs, batch.action)
-    return critic_loss_of(q, next_q, next_log_prob, log_alpha, batch, discount=discount,
-                          reward_scale=reward_scale)
-
-
-def critic_loss_of(
-    q: jax.Array,
-    next_q: jax.Array,
-    next_log_prob: jax.Array,
-    log_alpha: jax.Array,
-    batch: Transition,
-    *,
-    discount: float,
-    reward_scale: float = 1.0,
-) -> tuple[jax.Array, CriticAux]:
-    """`critic_loss` from its network outputs: the online critics' ``q [B, 2]`` at
-    ``(s, a)``, the target critics' ``next_q [B, 2]`` at ``(s', a')`` and ``log pi(a'|s')``
-    ``[B]`` (for a trainer that computes them in merged passes)."""
-    alpha = jnp.exp(log_alpha)
     next_v = jnp.min(next_q, axis=-1) - alpha * next_log_prob
     target = reward_scale * batch.reward + discount * batch.discount * next_v
     target = jax.lax.stop_gradient(target)
+    q = networks.critic_apply(critic_params, batch.obs, batch.action)
     sq_err = 0.5 * jnp.sum(jnp.square(q - target[:, None]), axis=-1)
     loss = jnp.sum(batch.weight * sq_err) / jnp.maximum(jnp.sum(batch.weight), 1.0)
     return loss, CriticAux(q=jnp.mean(q), target_q=jnp.mean(target))
@@ -107,23 +90,8 @@ def actor_loss(
     Returns:
         ``(loss [], log_prob [B])``; ``log_prob`` (no gradient) feeds `alpha_loss`.
     """
-    mean, log_std = networks.actor_apply(actor_params, obs)
-    return actor_loss_of(mean, log_std, critic_params, log_alpha, obs, noise, networks=networks)
-
-
-def actor_loss_of(
-    mean: jax.Array,
-    log_std: jax.Array,
-    critic_params: Params,
-    log_alpha: jax.Array,
-    obs: jax.Array,
-    noise: jax.Array,
-    *,
-    networks: SACNetworks,
-) -> tuple[jax.Array, jax.Array]:
-    """`actor_loss` from the actor's outputs ``mean``, ``log_std`` ``[B, A]`` at ``obs`` (its
-    gradient in them, pulled back through the actor by a trainer's own ``vjp``)."""
     alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
+    mean, log_std = networks.actor_apply(actor_params, obs)
     action, log_prob = sample_squashed(mean, log_std, noise)
     q = networks.critic_apply(critic_params, obs, action)
     loss = jnp.mean(alpha * log_prob - jnp.min(q, axis=-1))

@@ -157,21 +157,18 @@ class TwinCritic(nn.Module):
     num_critics: int = 2
 
     @nn.compact
-    def __call__(self, obs: jax.Array, action: jax.Array, per_critic_input: bool = False) -> jax.Array:
-        """``per_critic_input``: ``obs [k, ..., O]`` and ``action [k, ..., A]`` hold one input
-        per critic (``k = num_critics``) instead of one shared by all."""
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         x = jnp.concatenate([obs.astype(jnp.float32), action], axis=-1)
         k = self.num_critics
         kernel_init = nn.initializers.lecun_normal(batch_axis=(0,))
         h = x  # then [k, ..., width]
-        batch_dims = tuple(range(1, h.ndim - 1 if per_critic_input else h.ndim))
         for i, width in enumerate(tuple(self.hidden_sizes) + (1,)):
             kernel = self.param(f"kernel_{i}", kernel_init, (k, h.shape[-1], width))
             bias = self.param(f"bias_{i}", nn.initializers.zeros_init(), (k, width))
             if i:
                 h = nn.relu(h)
-            spec = "...i,kio->k...o" if i == 0 and not per_critic_input else "k...i,kio->k...o"
-            h = jnp.einsum(spec, h, kernel) + jnp.expand_dims(bias, batch_dims)
+            spec = "...i,kio->k...o" if i == 0 else "k...i,kio->k...o"
+            h = jnp.einsum(spec, h, kernel) + jnp.expand_dims(bias, tuple(range(1, x.ndim)))
         return jnp.moveaxis(h[..., 0], 0, -1)
 
 
@@ -280,16 +277,6 @@ class SACNetworks:
 
     def critic_apply(self, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
         return self.critic.apply(params, obs, action)
-
-    def stacked_critic_apply(self, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
-        """``k`` critics whose parameters are stacked on the leading axis of ``params`` (e.g.
-        the target twins then the online twins, k = 4), critic ``j`` on its own input
-        ``obs[j] [..., O]``, ``action[j] [..., A]``: ``q [..., k]``, each layer of all ``k``
-        one batched matmul. Plain `TwinCritic` only (not the set encoder's)."""
-        if not isinstance(self.critic, TwinCritic):
-            raise ValueError("stacked_critic_apply needs the plain TwinCritic (no set_slice)")
-        critics = self.critic.clone(num_critics=int(obs.shape[0]))
-        return critics.apply(params, obs, action, per_critic_input=True)
 
 
 def make_networks(

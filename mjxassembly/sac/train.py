@@ -156,12 +156,6 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
-        merged_passes: compute a gradient step's network passes in fewer, larger kernels: the
-            actor once on ``[s; s']`` for the next action and the actor loss (one ``vjp``), and
-            the target and online critics of the critic loss as one stack of four. The same
-            arithmetic per row (the zero cotangents of the unused halves add FLOPs); for a
-            launch-bound GPU. Plain MLP critics (no ``set_slice``) and
-            ``update_order="sequential"`` only.
     """
 
     num_envs: int = 1
@@ -200,7 +194,6 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
-    merged_passes: bool = False
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -210,7 +203,7 @@ class SACConfig:
         def fail(msg: str):
             raise ValueError(f"SACConfig: {msg}")
 
-        for name in ("fused_optimizer", "bootstrap_truncation", "mask_truncated", "merged_passes"):
+        for name in ("fused_optimizer", "bootstrap_truncation", "mask_truncated"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 fail(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.mask_truncated and not self.bootstrap_truncation:
@@ -221,9 +214,6 @@ class SACConfig:
                               ("prefill", ("uniform", "policy"))):
             if getattr(self, name) not in choices:
                 fail(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-        if self.merged_passes and (self.update_order != "sequential" or self.set_slice):
-            fail("merged_passes needs update_order='sequential' and the plain MLP critics "
-                 f"(set_slice ()), got {self.update_order!r} and {tuple(self.set_slice)}")
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "max_checkpoints",
@@ -717,8 +707,6 @@ class Trainer:
         batch, key = inputs
         if c.update_order == "simultaneous":
             return self._simultaneous_step(carry, batch, key)
-        if c.merged_passes:
-            return self._merged_step(carry, batch, key)
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
         shape = (c.batch_size, self.networks.action_size)
         key_next, key_pi = jax.random.split(key)
@@ -764,51 +752,6 @@ class Trainer:
             )
             log_alpha, alpha_opt = _adam_step(self.alpha_opt, grad, alpha_opt, log_alpha)
         return alpha_loss, log_alpha, alpha_opt
-
-    def _merged_step(self, carry: tuple, batch: replay.Transition, key: jax.Array):
-        """`_gradient_step` with ``merged_passes``: the same updates in the same order, from
-        fewer network passes (one actor pass on ``[s; s']``, one critic pass of four)."""
-        c, nets = self.config, self.networks
-        actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
-        key_next, key_pi = jax.random.split(key)
-        b = c.batch_size
-        shape = (b, nets.action_size)
-        with jax.named_scope("actor_pass"):
-            both = jnp.concatenate([batch.obs, batch.next_obs], axis=0)
-            (mean2, log_std2), actor_vjp = jax.vjp(lambda p: nets.actor_apply(p, both), actor)
-            next_action, next_log_prob = jax.lax.stop_gradient(sample_squashed(
-                mean2[b:], log_std2[b:], jax.random.normal(key_next, shape)))
-
-        with jax.named_scope("critic_update"):
-            obs4 = jnp.stack([batch.next_obs, batch.next_obs, batch.obs, batch.obs])
-            act4 = jnp.stack([next_action, next_action, batch.action, batch.action])
-
-            def critic_loss(online):
-                stacked = jax.tree.map(
-                    lambda t, o: jnp.concatenate([jax.lax.stop_gradient(t), o], axis=0), target, online)
-                q4 = nets.stacked_critic_apply(stacked, obs4, act4)  # [B, 4]: target twins, online twins
-                return losses.critic_loss_of(
-                    q4[:, 2:], q4[:, :2], next_log_prob, log_alpha, batch,
-                    discount=c.discount, reward_scale=c.reward_scale)
-
-            (critic_loss, aux), grads = jax.value_and_grad(critic_loss, has_aux=True)(critic)
-            critic, critic_opt = _adam_step(self.critic_opt, grads, critic_opt, critic)
-
-        with jax.named_scope("actor_update"):
-            actor_grad_fn = jax.value_and_grad(losses.actor_loss_of, argnums=(0, 1), has_aux=True)
-            (actor_loss, log_prob), (d_mean, d_log_std) = actor_grad_fn(
-                mean2[:b], log_std2[:b], critic, log_alpha, batch.obs,
-                jax.random.normal(key_pi, shape), networks=nets,
-            )
-            pad = lambda d: jnp.concatenate([d, jnp.zeros_like(d)], axis=0)  # noqa: E731
-            grads = actor_vjp((pad(d_mean), pad(d_log_std)))[0]
-            actor, actor_opt = _adam_step(self.actor_opt, grads, actor_opt, actor)
-
-        alpha_loss, log_alpha, alpha_opt = self._alpha_update(log_alpha, alpha_opt, log_prob)
-        with jax.named_scope("target_update"):
-            target = losses.polyak_update(target, critic, c.tau)
-        metrics = _step_metrics(critic_loss, actor_loss, alpha_loss, log_alpha, log_prob, aux)
-        return (actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha), metrics
 
     def _simultaneous_step(self, carry: tuple, batch: replay.Transition, key: jax.Array):
         """`_gradient_step` with ``update_order="simultaneous"``: temperature, critics and actor
