@@ -290,13 +290,19 @@ def run_brax(env, episode_length, args) -> dict:
     }
 
 
-SIDE_FREE = ("only", "repeats", "out", "trace", "merge", "compile_cache")
-"""Settings that may differ between result files `merge` pools (where and how often they ran)."""
+SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache")
+"""Settings that may differ between result files `merge` pools (where, how often and with
+which seeds they ran; each run keeps its own seed)."""
+
+RETIRED_OPTIONS = {"merged_passes": False}
+"""Options that files saved and that are gone, with the value at which a file pools with
+today's (``--merged-passes``: removed in the thirty-seventh session, RESULTS.md)."""
 
 
 def summarize(results: dict, runs: dict) -> dict:
     """Print the comparison table of ``runs`` (``{side: [run dicts]}``) and fill ``results``
-    with each side's best / median and, with both sides, the speed-ups."""
+    with each side's best / median and, with both sides, the speed-ups (and, where both ran
+    several times on an env with a success flag, Fisher's test of their learned runs)."""
     s, sides = results["settings"], list(runs)
     n = {side: len(r) for side, r in runs.items()}
     print(f"{s['env']}, {s['steps']} env steps, {s['num_envs']} envs, "
@@ -333,7 +339,8 @@ def summarize(results: dict, runs: dict) -> dict:
                   f"{learning['final_return_mean']:.1f} +- {learning['final_return_std']:.1f}"
                   + ("" if "final_success_mean" not in learning else
                      f", final eval success {learning['final_success_mean']:.2f}, "
-                     f"runs with a successful eval episode {learning['runs_with_success']}"))
+                     f"runs with a successful eval episode {learning['runs_with_success']}, "
+                     f"runs that learned {learning['runs_learned']}"))
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]
@@ -343,13 +350,25 @@ def summarize(results: dict, runs: dict) -> dict:
         print(f"speed-up (ours / brax): {results['speedup_best_steps_per_second']:.2f}x by best steps/s, "
               f"{results['speedup_median_steps_per_second']:.2f}x by medians, "
               f"{results['speedup_cpu_time']:.2f}x by CPU time")
+        learning = [ours.get("learning", {}), brax.get("learning", {})]
+        if all("runs_learned" in x for x in learning):  # several runs each, a success flag
+            (a, runs_a), (b, runs_b) = [(x["runs_learned"], x["runs"]) for x in learning]
+            results["learned_fisher_p"] = fisher_p(a, runs_a, b, runs_b)
+            print(f"runs that learned (an evaluation with at least {LEARNED_SUCCESS:.0%} of its "
+                  f"episodes successful): ours {a} of {runs_a}, brax {b} of {runs_b}, "
+                  f"Fisher's exact test two-sided p = {results['learned_fisher_p']:.2f}")
     return results
+
+
+LEARNED_SUCCESS = 0.5
+"""A run learned the task where one of its evaluations has at least this success rate."""
 
 
 def learning_summary(side_runs) -> dict:
     """Learning over one side's runs (seeds, repeats): the final evaluation return's mean and
-    std (population) and, where the env has a success flag, the final evaluation success's mean
-    and how many runs had any evaluation with a successful episode."""
+    std (population) and, where the env has a success flag, the final evaluation success's mean,
+    how many runs had any evaluation with a successful episode and how many learned (an
+    evaluation with at least `LEARNED_SUCCESS`)."""
     final = np.array([r["final_eval_return"] for r in side_runs], float)
     out = {"runs": len(side_runs), "final_return_mean": float(final.mean()),
            "final_return_std": float(final.std())}
@@ -357,21 +376,39 @@ def learning_summary(side_runs) -> dict:
     if len(curves) == len(side_runs):
         out["final_success_mean"] = float(np.mean([c[-1][1] for c in curves]))
         out["runs_with_success"] = sum(any(v > 0 for _, v in c) for c in curves)
+        out["runs_learned"] = sum(any(v >= LEARNED_SUCCESS for _, v in c) for c in curves)
     return out
+
+
+def fisher_p(a: int, n: int, b: int, m: int) -> float:
+    """Fisher's exact test, two-sided, of ``a`` successes in ``n`` runs against ``b`` in ``m``:
+    whether the two sides' rates differ by more than chance."""
+    from scipy.stats import fisher_exact
+
+    return float(fisher_exact([[a, n - a], [b, m - b]]).pvalue)
 
 
 def merge(paths) -> dict:
     """Pool the runs of result files (``--out`` JSONs, e.g. an ``--only ours`` and an ``--only
     brax`` call on one warm machine) into one comparison. A file whose job was killed before
     its last run (it holds only ``partial_runs``) gives the runs it finished. The files must
-    share the env, the settings (all but `SIDE_FREE`) and the device; ``ValueError`` names the
-    first that does not."""
+    share the env, the settings (all but `SIDE_FREE`; an option a file predates counts at its
+    default, a `RETIRED_OPTIONS` one at its old value is dropped) and the device;
+    ``ValueError`` names the first that does not."""
     loaded = []
     for path in paths:
         with open(path) as f:
             loaded.append((path, json.load(f)))
     first_path, first = loaded[0]
-    key = lambda r: ({k: v for k, v in r["settings"].items() if k not in SIDE_FREE}, r["device"])  # noqa: E731
+    defaults = vars(_parser().parse_args([]))
+
+    def key(r):
+        settings = {**defaults, **r["settings"]}
+        for name, old in RETIRED_OPTIONS.items():
+            if settings.get(name) == old:
+                del settings[name]
+        return {k: v for k, v in settings.items() if k not in SIDE_FREE}, r["device"]
+
     runs: dict = {}
     for path, r in loaded:
         if key(r) != key(first):
@@ -392,7 +429,7 @@ def merge(paths) -> dict:
     return summarize(results, runs)
 
 
-def main(argv=None):
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--env", choices=("pendulum", "installation"), default="pendulum")
     p.add_argument("--steps", type=int, default=4000, help="env steps per run")
@@ -439,6 +476,11 @@ def main(argv=None):
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
                         "named scope of the training chunk (benchmarks/trace_split.py)")
+    return p
+
+
+def main(argv=None):
+    p = _parser()
     args = sac_run.parse_training_args(p, argv)
     if args.merge:
         try:

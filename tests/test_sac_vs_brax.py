@@ -79,6 +79,23 @@ def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
         svb.merge([ours, h100])
 
 
+def test_merge_pools_other_seeds_older_files_and_retired_options_at_their_old_value(tmp_path):
+    # each run keeps its seed; a file without an option added later (here --std-param) ran at
+    # its default; --merged-passes is gone: off pools, on does not (it timed another step)
+    ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0, 12_000.0)],
+                  seed=[0, 1], std_param="log", merged_passes=False)
+    brax = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], seed=[4])
+    assert svb.merge([ours, brax])["speedup_best_steps_per_second"] == pytest.approx(10 / 9)
+    merged = _write(tmp_path / "merged.json", "ours", [_run(9_500.0, 0.2, -50.0, 11_000.0)],
+                    merged_passes=True)
+    with pytest.raises(ValueError, match=r"settings \['merged_passes'\] differ"):
+        svb.merge([brax, merged])
+    softplus = _write(tmp_path / "softplus.json", "ours", [_run(9_500.0, 0.2, -50.0, 11_000.0)],
+                      std_param="softplus")
+    with pytest.raises(ValueError, match=r"settings \['std_param'\] differ"):
+        svb.merge([brax, softplus])
+
+
 def test_training_rate_counts_only_chunks_whose_epochs_all_update():
     # 4 chunks of 8,192 env steps at 256 envs, learning from 10,000 transitions (the GPU
     # installation A/B): an epoch updates once its insert brings the buffer to 10,000, so the
@@ -162,4 +179,15 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     assert ours["final_return_mean"] == 3.0 and math.isclose(ours["final_return_std"], math.sqrt(8 / 3))
     assert (ours["final_success_mean"], ours["runs_with_success"]) == (pytest.approx(1 / 3), 2)
     assert (brax["final_success_mean"], brax["runs_with_success"]) == (pytest.approx(0.25 / 3), 1)
-    assert "runs with a successful eval episode 2" in capsys.readouterr().out
+    # learned: an evaluation at >= half success (ours' seed 1 at exactly 0.5 counts, Brax's 0.25 not)
+    assert (ours["runs_learned"], brax["runs_learned"]) == (2, 0)
+    assert result["learned_fisher_p"] == pytest.approx(0.4)  # 2 of 3 against 0 of 3
+    printed = capsys.readouterr().out
+    assert "runs with a successful eval episode 2, runs that learned 2" in printed
+    assert "ours 2 of 3, brax 0 of 3, Fisher's exact test two-sided p = 0.40" in printed
+
+
+def test_fisher_p_is_the_two_sided_exact_test():
+    # hand values: 0 of 36 against 2 of 13 (the hypergeometric tail, both sides) and equal rates
+    assert svb.fisher_p(0, 36, 2, 13) == pytest.approx(0.06633, abs=1e-5)
+    assert svb.fisher_p(1, 4, 1, 4) == pytest.approx(1.0)
