@@ -40,8 +40,9 @@ Examples::
 
 ``--seed 0 1 2 3`` runs both sides once per seed (in turn, so a job cut short leaves pairs)
 and summarises each side's learning over the runs: the final evaluation return's mean and std
-and, on the installation env, the final evaluation success and how many runs had a successful
-evaluation episode at all.
+and, on the installation env, the final evaluation success, how many runs had a successful
+evaluation episode at all, how many learned the stage (an evaluation with at least half its
+episodes successful) and Fisher's exact test of the two sides' learned counts.
 
 Where both sides do not fit one process's time (the installation env on an H200: about
 130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
@@ -50,6 +51,9 @@ them as two calls on one machine and pool their files::
     python benchmarks/sac_vs_brax.py --env installation ... --only ours --repeats 2 --out a.json
     python benchmarks/sac_vs_brax.py --env installation ... --only brax --repeats 2 --out b.json
     python benchmarks/sac_vs_brax.py --merge a.json b.json --out both.json
+
+The pooled files may hold other seeds (each run keeps its own); their other settings must
+match, an option that a file predates counting at its default.
 
 ``--env installation`` trains Task 1's first curriculum stage (the env pinned to that stage's
 vector) with the env's own 100-step limit.
