@@ -160,8 +160,8 @@ def _our_config(env, episode_length, args) -> SACConfig:
     )
 
 
-OUR_OPTIONS = ("fused_optimizer", "log_std_bounds", "std_param", "prefill", "update_order",
-               "alpha_loss", "mask_truncated")
+OUR_OPTIONS = ("fused_optimizer", "grad_scan_unroll", "log_std_bounds", "std_param", "prefill",
+               "update_order", "alpha_loss", "mask_truncated")
 """`SACConfig` fields set from the options of the same name that only our side has."""
 
 
@@ -455,6 +455,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
+    p.add_argument("--grad-scan-unroll", type=int, default=1, metavar="K",
+                   help="ours with SACConfig.grad_scan_unroll: K gradient steps per iteration of "
+                        "the epoch's gradient scan (the same updates in fewer loop iterations)")
     p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")

@@ -418,6 +418,8 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"update_order": "brax"}, "update_order"),
         ({"mask_truncated": True, "bootstrap_truncation": False}, "mask_truncated"),
         ({"bootstrap_truncation": "off"}, "bootstrap_truncation must be a bool"),
+        ({"grad_scan_unroll": 0}, "grad_scan_unroll must be a positive integer"),
+        ({"grad_scan_unroll": 2.0}, "grad_scan_unroll must be a positive integer"),
     ],
 )
 def test_config_validation(changes, message):
@@ -546,6 +548,28 @@ def _step_inputs(trainer):
     carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
              s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
     return s, carry, batch
+
+
+def test_grad_scan_unroll_runs_the_same_updates():
+    # grad_scan_unroll=3 with 4 gradient steps per epoch (an iteration of 3, then the remainder):
+    # the same gradient steps as the rolled scan, so the same parameters after 6 epochs
+    config = SACConfig(num_envs=2, num_timesteps=100, batch_size=8, hidden_sizes=(8,),
+                       buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000,
+                       grad_updates_per_step=4)
+    env = SelfResettingEnv()
+    out = []
+    for unroll in (1, 3):
+        trainer = get_trainer(env, dataclasses.replace(config, grad_scan_unroll=unroll))
+        s, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 6)
+        out.append(s)
+    rolled, unrolled = out
+    assert int(rolled.grad_steps) == int(unrolled.grad_steps) > 0
+    start = get_trainer(env, config).init(jax.random.PRNGKey(0)).critic_params
+    assert max(float(jnp.abs(a - b).max()) for a, b in
+               zip(jax.tree.leaves(rolled.critic_params), jax.tree.leaves(start))) > 1e-3
+    close = lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # noqa: E731
+    jax.tree.map(close, (unrolled.actor_params, unrolled.critic_params, unrolled.log_alpha),
+                 (rolled.actor_params, rolled.critic_params, rolled.log_alpha))
 
 
 def test_simultaneous_update_order_computes_every_update_from_the_starting_parameters():
