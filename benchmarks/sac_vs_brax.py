@@ -76,6 +76,7 @@ from brax.envs.base import Env
 
 from mjxassembly.runs import add_compile_cache_argument
 from mjxassembly.sac import SACConfig, train
+from mjxassembly.sac.train import CHOICE_FIELDS
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sac_run  # noqa: E402  (benchmarks/sac_run.py)
@@ -455,20 +456,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
-    p.add_argument("--grad-scan-unroll", type=int, default=1, metavar="K",
+    p.add_argument("--grad-scan-unroll", type=int, default=SACConfig.grad_scan_unroll, metavar="K",
                    help="ours with SACConfig.grad_scan_unroll: K gradient steps per iteration of "
                         "the epoch's gradient scan (the same updates in fewer loop iterations)")
-    p.add_argument("--log-std-bounds", type=float, nargs=2, default=[-5.0, 2.0], metavar=("MIN", "MAX"),
+    p.add_argument("--log-std-bounds", type=float, nargs=2, default=list(SACConfig.log_std_bounds),
+                   metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "
                         "(default -5 2: 0.22; Brax's softplus gives 0.69, e.g. -5 4.27)")
-    p.add_argument("--std-param", choices=("log", "softplus"), default="log",
+    p.add_argument("--std-param", choices=CHOICE_FIELDS["std_param"], default=SACConfig.std_param,
                    help="ours' SACConfig.std_param: the actor's std head (Brax: softplus)")
-    p.add_argument("--prefill", choices=("uniform", "policy"), default="uniform",
+    p.add_argument("--prefill", choices=CHOICE_FIELDS["prefill"], default=SACConfig.prefill,
                    help="ours' SACConfig.prefill: actions before --learning-starts (Brax: its policy)")
-    p.add_argument("--update-order", choices=("sequential", "simultaneous"), default="sequential",
+    p.add_argument("--update-order", choices=CHOICE_FIELDS["update_order"],
+                   default=SACConfig.update_order,
                    help="ours' SACConfig.update_order (Brax: simultaneous, every update from the "
                         "step's starting parameters)")
-    p.add_argument("--alpha-loss", choices=("log_alpha", "alpha"), default="log_alpha",
+    p.add_argument("--alpha-loss", choices=CHOICE_FIELDS["alpha_loss"], default=SACConfig.alpha_loss,
                    help="ours' SACConfig.alpha_loss (Brax: alpha)")
     p.add_argument("--mask-truncated", action="store_true",
                    help="ours' SACConfig.mask_truncated: time-limit transitions out of the "

@@ -98,6 +98,10 @@ def actor_loss(
     return loss, jax.lax.stop_gradient(log_prob)
 
 
+ALPHA_LOSSES = ("log_alpha", "alpha")
+"""The forms of `alpha_loss`."""
+
+
 def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float,
                form: str = "log_alpha") -> jax.Array:
     """Temperature loss, Eq. (18) of Haarnoja et al. (2019), optimised over ``log alpha``.
@@ -122,7 +126,7 @@ def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: float,
         return -log_alpha * gap
     if form == "alpha":
         return -jnp.exp(log_alpha) * gap
-    raise ValueError(f"alpha loss form must be 'log_alpha' or 'alpha', got {form!r}")
+    raise ValueError(f"alpha loss form must be one of {ALPHA_LOSSES}, got {form!r}")
 
 
 def polyak_update(target: Params, online: Params, tau: float) -> Params:

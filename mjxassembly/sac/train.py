@@ -74,6 +74,15 @@ ProgressFn = Callable[[int, Mapping[str, float]], None]
 PolicyParamsFn = Callable[[int, Mapping[str, float], Any], None]
 
 
+CHOICE_FIELDS = {
+    "std_param": STD_PARAMS,
+    "alpha_loss": losses.ALPHA_LOSSES,
+    "update_order": ("sequential", "simultaneous"),
+    "prefill": ("uniform", "policy"),
+}
+"""`SACConfig`'s fields that take one of a few names, and those names."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SACConfig:
     """Soft Actor-Critic settings. Defaults follow the thesis (Sec. 3.5.2) where it gives one.
@@ -215,9 +224,7 @@ class SACConfig:
         if self.mask_truncated and not self.bootstrap_truncation:
             fail("mask_truncated leaves bootstrapped time-limit transitions out of the critic "
                  "loss; with bootstrap_truncation=False they are terminal: set one of them")
-        for name, choices in (("std_param", STD_PARAMS), ("alpha_loss", ("log_alpha", "alpha")),
-                              ("update_order", ("sequential", "simultaneous")),
-                              ("prefill", ("uniform", "policy"))):
+        for name, choices in CHOICE_FIELDS.items():
             if getattr(self, name) not in choices:
                 fail(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in (
@@ -767,8 +774,9 @@ class Trainer:
         actor, critic, target, actor_opt, critic_opt, alpha_opt, log_alpha = carry
         key_alpha, key_next, key_pi = jax.random.split(key, 3)
         shape = (c.batch_size, self.networks.action_size)
-        mean, log_std = self.networks.actor_apply(actor, batch.obs)
-        alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
+        with jax.named_scope("alpha_update"):  # the temperature's own policy sample
+            mean, log_std = self.networks.actor_apply(actor, batch.obs)
+            alpha_log_prob = sample_squashed(mean, log_std, jax.random.normal(key_alpha, shape))[1]
         alpha_loss, new_log_alpha, new_alpha_opt = self._alpha_update(log_alpha, alpha_opt, alpha_log_prob)
 
         critic_loss, aux, new_critic, new_critic_opt = self._critic_update(
