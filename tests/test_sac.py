@@ -533,36 +533,22 @@ def test_mask_truncated_leaves_time_limit_rows_out_of_the_critic_loss():
         np.testing.assert_array_equal(data.weight, weight)
 
 
-def _step_inputs(trainer):
-    """``(state, carry, batch)`` for calling ``trainer._gradient_step`` directly: the initial
-    state's parameters and optimiser states, and a random batch of 8 transitions."""
-    s = trainer.init(jax.random.PRNGKey(0))
-    obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
-    k = jax.random.split(jax.random.PRNGKey(1), 5)
-    batch = replay.Transition(
-        obs=jax.random.normal(k[0], (8, obs_size)),
-        action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
-        reward=jax.random.normal(k[2], (8,)), discount=jnp.ones(8), weight=jnp.ones(8),
-        next_obs=jax.random.normal(k[4], (8, obs_size)),
-    )
-    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
-             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
-    return s, carry, batch
-
-
 def test_grad_scan_unroll_runs_the_same_updates():
     # grad_scan_unroll=3 with 4 gradient steps per epoch (an iteration of 3, then the remainder):
-    # the same gradient steps as the rolled scan, so the same parameters after 6 epochs
+    # the same gradient steps as the rolled scan, so the same parameters after 6 epochs; the
+    # compiled chunk holds the critic update about four times (three unrolled, one remainder)
     config = SACConfig(num_envs=2, num_timesteps=100, batch_size=8, hidden_sizes=(8,),
                        buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000,
                        grad_updates_per_step=4)
     env = SelfResettingEnv()
-    out = []
+    out, copies = [], []
     for unroll in (1, 3):
         trainer = get_trainer(env, dataclasses.replace(config, grad_scan_unroll=unroll))
         s, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 6)
         out.append(s)
+        copies.append(trainer._compiled[6].as_text().count("critic_update"))
     rolled, unrolled = out
+    assert copies[1] > 2 * copies[0] > 0, copies
     assert int(rolled.grad_steps) == int(unrolled.grad_steps) > 0
     start = get_trainer(env, config).init(jax.random.PRNGKey(0)).critic_params
     assert max(float(jnp.abs(a - b).max()) for a, b in
@@ -583,8 +569,16 @@ def test_simultaneous_update_order_computes_every_update_from_the_starting_param
                        buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000)
     env = SelfResettingEnv()
     trainer = get_trainer(env, dataclasses.replace(config, update_order="simultaneous"))
-    s, carry, batch = _step_inputs(trainer)
-    act_size = trainer.networks.action_size
+    s = trainer.init(jax.random.PRNGKey(0))
+    obs_size, act_size = trainer.networks.observation_size, trainer.networks.action_size
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    batch = replay.Transition(
+        obs=jax.random.normal(k[0], (8, obs_size)), action=jnp.tanh(jax.random.normal(k[1], (8, act_size))),
+        reward=jax.random.normal(k[2], (8,)), discount=jnp.ones(8), weight=jnp.ones(8),
+        next_obs=jax.random.normal(k[3], (8, obs_size)),
+    )
+    carry = (s.actor_params, s.critic_params, s.target_critic_params, s.actor_opt_state,
+             s.critic_opt_state, s.alpha_opt_state, s.log_alpha)
     key = jax.random.PRNGKey(2)
     (actor, critic, _, _, _, _, log_alpha), _ = trainer._gradient_step(carry, (batch, key))
 
