@@ -161,7 +161,7 @@ def _our_config(env, episode_length, args) -> SACConfig:
     )
 
 
-OUR_OPTIONS = ("fused_optimizer", "grad_scan_unroll", "log_std_bounds", "std_param", "prefill",
+OUR_OPTIONS = ("fused_optimizer", "log_std_bounds", "std_param", "prefill",
                "update_order", "alpha_loss", "mask_truncated")
 """`SACConfig` fields set from the options of the same name that only our side has."""
 
@@ -299,9 +299,10 @@ SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache"
 """Settings that may differ between result files `merge` pools (where, how often and with
 which seeds they ran; each run keeps its own seed)."""
 
-RETIRED_OPTIONS = {"merged_passes": False}
+RETIRED_OPTIONS = {"merged_passes": False, "grad_scan_unroll": 1}
 """Options that files saved and that are gone, with the value at which a file pools with
-today's (``--merged-passes``: removed in the thirty-seventh session, RESULTS.md)."""
+today's (``--merged-passes``: removed in the thirty-seventh session; ``--grad-scan-unroll``:
+in the thirty-eighth; RESULTS.md)."""
 
 
 def summarize(results: dict, runs: dict) -> dict:
@@ -456,9 +457,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--only", choices=("ours", "brax"), help="run one side only")
     p.add_argument("--fused-optimizer", action="store_true",
                    help="ours with SACConfig.fused_optimizer (Adam on one flat vector per network)")
-    p.add_argument("--grad-scan-unroll", type=int, default=SACConfig.grad_scan_unroll, metavar="K",
-                   help="ours with SACConfig.grad_scan_unroll: K gradient steps per iteration of "
-                        "the epoch's gradient scan (the same updates in fewer loop iterations)")
     p.add_argument("--log-std-bounds", type=float, nargs=2, default=list(SACConfig.log_std_bounds),
                    metavar=("MIN", "MAX"),
                    help="ours' SACConfig.log_std_bounds; the initial std is exp of their midpoint "

@@ -43,15 +43,17 @@ def upgrade_args(args: Mapping[str, Any]) -> dict[str, Any]:
 
 
 RETIRED_SAC_FIELDS = {"cond_free_epochs": (False,), "batched_critics": (True, False),
-                      "merged_passes": (False, True)}
+                      "merged_passes": (False, True), "grad_scan_unroll": None}
 """`SACConfig` fields that runs saved and that are gone, with the values today's code can
-continue (the first is how it trains). ``cond_free_epochs``: a second chunk program without the
-epoch's two ``lax.cond``, removed when the H200 measured no gain. ``batched_critics``: the twin
-critics' layers as one batched matmul, now the only form; the per-critic form (False) has the
-same parameters, so its runs go on in the batched one (other float rounding).
-``merged_passes``: a gradient step from fewer, larger network passes, removed when the H100
-measured it 2 % slower; the same arithmetic and parameters, so its runs go on in the plain
-step (other float rounding). All in benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
+continue (the first is how it trains; None: any value). ``cond_free_epochs``: a second chunk
+program without the epoch's two ``lax.cond``, removed when the H200 measured no gain.
+``batched_critics``: the twin critics' layers as one batched matmul, now the only form; the
+per-critic form (False) has the same parameters, so its runs go on in the batched one (other
+float rounding). ``merged_passes``: a gradient step from fewer, larger network passes, removed
+when the H100 measured it 2 % slower; the same arithmetic and parameters, so its runs go on in
+the plain step (other float rounding). ``grad_scan_unroll``: the ``unroll`` of the epoch's
+gradient scan, removed when the H200 measured no gain at 4 or 32; the same updates at any
+value, so every run goes on rolled. All in benchmarks/RESULTS.md, "SAC vs Brax SAC"."""
 
 
 def upgrade_sac(fields: Mapping[str, Any], where: str = "run",
@@ -71,7 +73,10 @@ def upgrade_sac(fields: Mapping[str, Any], where: str = "run",
 
     out = dict(fields)
     for name, values in RETIRED_SAC_FIELDS.items():
-        if name in out and out.pop(name) not in values and continuing:
+        if name not in out:
+            continue
+        value = out.pop(name)
+        if values is not None and value not in values and continuing:
             raise ValueError(f"{where}: trained with SACConfig.{name}={fields[name]!r}, a setting "
                              f"this version no longer has (it trains as {name}={values[0]!r})")
     unknown = sorted(set(out) - {f.name for f in dataclasses.fields(SACConfig)})

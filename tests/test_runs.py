@@ -96,6 +96,9 @@ def test_upgrade_sac_drops_retired_fields_at_the_value_runs_trained_with(pendulu
     for name in ("batched_critics", "merged_passes"):
         for value in (False, True):
             assert runs.upgrade_sac({"num_envs": 8, name: value}) == {"num_envs": 8}
+    # grad_scan_unroll (b681630 saved it): the same updates at any value, a resume goes on rolled
+    for value in (1, 4, 32):
+        assert runs.upgrade_sac({"num_envs": 8, "grad_scan_unroll": value}) == {"num_envs": 8}
     # a resume of a run saved with the retired setting on stops with that message, nothing trained
     import shutil
     run_dir = tmp_path / "old"

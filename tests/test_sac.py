@@ -418,8 +418,6 @@ def test_buffer_compact_obs_dtype_halves_observation_memory():
         ({"update_order": "brax"}, "update_order"),
         ({"mask_truncated": True, "bootstrap_truncation": False}, "mask_truncated"),
         ({"bootstrap_truncation": "off"}, "bootstrap_truncation must be a bool"),
-        ({"grad_scan_unroll": 0}, "grad_scan_unroll must be a positive integer"),
-        ({"grad_scan_unroll": 2.0}, "grad_scan_unroll must be a positive integer"),
     ],
 )
 def test_config_validation(changes, message):
@@ -531,31 +529,6 @@ def test_mask_truncated_leaves_time_limit_rows_out_of_the_critic_loss():
         data = jax.tree.map(lambda x: np.asarray(x[:6]), state.buffer.data)
         np.testing.assert_array_equal(data.discount, np.ones(6))
         np.testing.assert_array_equal(data.weight, weight)
-
-
-def test_grad_scan_unroll_runs_the_same_updates():
-    # grad_scan_unroll=3 with 4 gradient steps per epoch (an iteration of 3, then the remainder):
-    # the same gradient steps as the rolled scan, so the same parameters after 6 epochs; the
-    # compiled chunk holds the critic update about four times (three unrolled, one remainder)
-    config = SACConfig(num_envs=2, num_timesteps=100, batch_size=8, hidden_sizes=(8,),
-                       buffer_size=100, learning_starts=8, learning_rate=1e-2, episode_length=1000,
-                       grad_updates_per_step=4)
-    env = SelfResettingEnv()
-    out, copies = [], []
-    for unroll in (1, 3):
-        trainer = get_trainer(env, dataclasses.replace(config, grad_scan_unroll=unroll))
-        s, _ = trainer.run_chunk(trainer.init(jax.random.PRNGKey(0)), 6)
-        out.append(s)
-        copies.append(trainer._compiled[6].as_text().count("critic_update"))
-    rolled, unrolled = out
-    assert copies[1] > 2 * copies[0] > 0, copies
-    assert int(rolled.grad_steps) == int(unrolled.grad_steps) > 0
-    start = get_trainer(env, config).init(jax.random.PRNGKey(0)).critic_params
-    assert max(float(jnp.abs(a - b).max()) for a, b in
-               zip(jax.tree.leaves(rolled.critic_params), jax.tree.leaves(start))) > 1e-3
-    close = lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)  # noqa: E731
-    jax.tree.map(close, (unrolled.actor_params, unrolled.critic_params, unrolled.log_alpha),
-                 (rolled.actor_params, rolled.critic_params, rolled.log_alpha))
 
 
 def test_simultaneous_update_order_computes_every_update_from_the_starting_parameters():

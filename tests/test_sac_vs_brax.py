@@ -81,15 +81,20 @@ def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
 
 def test_merge_pools_other_seeds_older_files_and_retired_options_at_their_old_value(tmp_path):
     # each run keeps its seed; a file without an option added later (here --std-param) ran at
-    # its default; --merged-passes is gone: off pools, on does not (it timed another step)
+    # its default; --merged-passes and --grad-scan-unroll are gone: off / 1 pools, others do not
+    # (they timed another step)
     ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0, 12_000.0)],
-                  seed=[0, 1], std_param="log", merged_passes=False)
+                  seed=[0, 1], std_param="log", merged_passes=False, grad_scan_unroll=1)
     brax = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], seed=[4])
     assert svb.merge([ours, brax])["speedup_best_steps_per_second"] == pytest.approx(10 / 9)
     merged = _write(tmp_path / "merged.json", "ours", [_run(9_500.0, 0.2, -50.0, 11_000.0)],
                     merged_passes=True)
     with pytest.raises(ValueError, match=r"settings \['merged_passes'\] differ"):
         svb.merge([brax, merged])
+    unrolled = _write(tmp_path / "unrolled.json", "ours", [_run(9_500.0, 0.2, -50.0, 11_000.0)],
+                      grad_scan_unroll=4)
+    with pytest.raises(ValueError, match=r"settings \['grad_scan_unroll'\] differ"):
+        svb.merge([brax, unrolled])
     softplus = _write(tmp_path / "softplus.json", "ours", [_run(9_500.0, 0.2, -50.0, 11_000.0)],
                       std_param="softplus")
     with pytest.raises(ValueError, match=r"settings \['std_param'\] differ"):

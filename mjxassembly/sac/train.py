@@ -165,11 +165,6 @@ class SACConfig:
             (``optax.flatten``) instead of leaf by leaf: the same arithmetic per parameter in
             fewer, larger kernels (on a GPU small networks are launch-bound). Changes the
             optimiser state's layout, so a run resumes only with the setting it was written with.
-        grad_scan_unroll: gradient steps per iteration of the epoch's gradient ``lax.scan``
-            (its ``unroll``): the same updates in fewer loop iterations, each iteration's
-            compiled body holding this many steps (compile time grows with it). 1 (default)
-            runs one step per iteration. For a GPU, where every loop iteration may cost a
-            round trip to the host for its predicate; a run resumes with any value.
     """
 
     num_envs: int = 1
@@ -208,7 +203,6 @@ class SACConfig:
     max_checkpoints: int = 3
     seed: int = 0
     fused_optimizer: bool = False
-    grad_scan_unroll: int = 1
 
     def __post_init__(self):
         for name in ("hidden_sizes", "set_slice", "set_hidden_sizes", "log_std_bounds",
@@ -230,7 +224,6 @@ class SACConfig:
         for name in (
             "num_envs", "num_timesteps", "batch_size", "buffer_size", "grad_updates_per_step",
             "episode_length", "success_window", "epochs_per_chunk", "max_checkpoints",
-            "grad_scan_unroll",
         ):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value <= 0:
@@ -921,8 +914,7 @@ class Trainer:
                 return (carry, jax.tree.map(jnp.add, inner[1], total)), None
 
             zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
-            (carry, total), _ = jax.lax.scan(step, (carry, zeros), (batches, keys),
-                                             unroll=c.grad_scan_unroll)
+            (carry, total), _ = jax.lax.scan(step, (carry, zeros), (batches, keys))
             # a sum is non-finite where any of its terms is (or where it overflows float32)
             finite = (jnp.isfinite(total["critic_loss"]) & jnp.isfinite(total["actor_loss"])
                       & jnp.isfinite(total["alpha_loss"]))
