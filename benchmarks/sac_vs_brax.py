@@ -53,7 +53,8 @@ them as two calls on one machine and pool their files::
     python benchmarks/sac_vs_brax.py --merge a.json b.json --out both.json
 
 The pooled files may hold other seeds (each run keeps its own); their other settings must
-match, an option that a file predates counting at its default.
+match, an option that a file predates counting at its default, and so must the device and
+``XLA_FLAGS`` (saved in the JSON: both sides of one process compile under the same flags).
 
 ``--env installation`` trains Task 1's first curriculum stage (the env pinned to that stage's
 vector) with the env's own 100-step limit.
@@ -64,6 +65,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import gzip
 import json
 import os
 import sys
@@ -312,7 +314,8 @@ def summarize(results: dict, runs: dict) -> dict:
     s, sides = results["settings"], list(runs)
     n = {side: len(r) for side, r in runs.items()}
     print(f"{s['env']}, {s['steps']} env steps, {s['num_envs']} envs, "
-          f"{s['grad_updates']} grad steps/epoch, runs {n}, {results['device']}")
+          f"{s['grad_updates']} grad steps/epoch, runs {n}, {results['device']}"
+          + (f", XLA_FLAGS={results['xla_flags']}" if results.get("xla_flags") else ""))
     print(f"{'':6} {'steps/s best':>12} {'median':>8} {'CPU s/1k':>9} {'final eval':>11}  "
           "return vs env steps (last run)")
     for side in sides:
@@ -413,15 +416,19 @@ def merge(paths) -> dict:
         for name, old in RETIRED_OPTIONS.items():
             if settings.get(name) == old:
                 del settings[name]
-        return {k: v for k, v in settings.items() if k not in SIDE_FREE}, r["device"]
+        # XLA_FLAGS change the compiled programs (files from before it was saved ran without)
+        return ({k: v for k, v in settings.items() if k not in SIDE_FREE}, r["device"],
+                r.get("xla_flags", ""))
 
     runs: dict = {}
     for path, r in loaded:
         if key(r) != key(first):
             mine, theirs = key(r), key(first)
             diff = sorted(k for k in set(mine[0]) | set(theirs[0]) if mine[0].get(k) != theirs[0].get(k))
-            raise ValueError(f"{path} was not run like {first_path}: "
-                             + (f"settings {diff} differ" if diff else f"device {mine[1]!r} vs {theirs[1]!r}"))
+            raise ValueError(f"{path} was not run like {first_path}: " + (
+                f"settings {diff} differ" if diff else
+                f"device {mine[1]!r} vs {theirs[1]!r}" if mine[1] != theirs[1] else
+                f"XLA_FLAGS {mine[2]!r} vs {theirs[2]!r}"))
         for side in ("ours", "brax"):  # a file of a job killed mid-way has only partial_runs
             side_runs = r.get(side, {}).get("runs") or r.get("partial_runs", {}).get(side, [])
             if side == "ours" and any("steps_per_second_all_chunks" not in x for x in side_runs):
@@ -431,7 +438,8 @@ def merge(paths) -> dict:
             runs.setdefault(side, []).extend(side_runs)
     runs = {side: r for side, r in runs.items() if r}
     results = {"benchmark": "sac_vs_brax", "env": first["env"], "device": first["device"],
-               "settings": first["settings"], "merged": [str(p) for p in paths]}
+               "xla_flags": first.get("xla_flags", ""), "settings": first["settings"],
+               "merged": [str(p) for p in paths]}
     return summarize(results, runs)
 
 
@@ -504,6 +512,7 @@ def main(argv=None):
         "benchmark": "sac_vs_brax",
         "env": args.env,
         "device": f"{jax.default_backend()}: {jax.devices()[0].device_kind}",
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),  # both sides share them (one process)
         "settings": vars(args),
     }
     sides = [s for s in ("ours", "brax") if args.only in (None, s)]
@@ -539,7 +548,10 @@ def _with_seed(args, seed: int) -> argparse.Namespace:
 
 def _trace_report(env, episode_length, args, sides) -> dict:
     """Kernel launches / ms per 1k env steps of each side's traced run, by HLO module (the
-    three costliest printed), and ours by named scope of its training chunk."""
+    three costliest printed), and ours by named scope of its training chunk (each scope's
+    costliest ops too). Next to each trace it writes ``ops.json.gz`` (`trace_split.op_table`)
+    and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the split again without the
+    trace, which on a GPU is hundreds of MB."""
     from mjxassembly.sac.train import EPOCH_SCOPES, get_trainer
 
     def per_1k(row):  # a run's launches / kernel ms -> per 1,000 env steps
@@ -549,6 +561,8 @@ def _trace_report(env, episode_length, args, sides) -> dict:
     report = {}
     for side in sides:
         events, path = trace_split.load_events(os.path.join(args.trace, side))
+        with gzip.open(os.path.join(args.trace, side, "ops.json.gz"), "wt") as f:
+            json.dump(trace_split.op_table(events), f)
         mods = {m: per_1k(r) for m, r in trace_split.modules(events).items()}
         total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
         # everything the device streams ran, named or not, per 1k env steps (the traced run
@@ -573,11 +587,17 @@ def _trace_report(env, episode_length, args, sides) -> dict:
                 ops = trace_split.kernel_events(events, module)
                 if not ops:
                     continue
+                with gzip.open(os.path.join(args.trace, side, f"{module}.hlo.txt.gz"), "wt") as f:
+                    f.write(text)
                 table = trace_split.scope_table(ops, trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
-                rows = {k: per_1k(r) for k, r in table["scopes"].items()}
+                rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / args.steps] for op, ms in r["top_ops"]]}
+                        for k, r in table["scopes"].items()}
                 report[side].setdefault("chunk_scopes", {})[module] = rows
                 print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
                     f"{k} {r['kernel_ms_per_1k']:.1f} / {r['launches_per_1k']:.0f}" for k, r in rows.items()))
+                if "other" in rows:  # what the split could not place, by name
+                    print("    other's costliest ops (ms per 1k env steps): " + ", ".join(
+                        f"{op} {ms:.2f}" for op, ms in rows["other"]["top_ops"][:4]))
     return report
 
 

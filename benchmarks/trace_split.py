@@ -20,7 +20,7 @@ from collections import defaultdict
 
 _HLO_INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([^\s=]+)\s*=\s")
 _HLO_OP_NAME = re.compile(r'metadata=\{[^}]*?op_name="([^"]*)"')
-_HLO_CALLS = re.compile(r"calls=%?([^\s,}]+)")
+_HLO_CALLS = re.compile(r"(?:calls|to_apply)=%?([^\s,}]+)")
 _HLO_COMPUTATION = re.compile(r"^(?:ENTRY\s+)?%?([^\s(]+)\s*\(.*\{\s*$")
 
 
@@ -36,8 +36,11 @@ def op_scopes(hlo_text: str, scopes) -> dict[str, str]:
     """``{HLO instruction name: scope}`` of a compiled module's text (``compiled.as_text()``):
     the first path component of the instruction's ``op_name`` that names one of ``scopes``
     (a transform may wrap it, ``vmap(physics)``), else ``"other"``. A fusion without metadata
-    takes the most common scope of the computation it calls; an op still without one (XLA:CPU
-    drops the metadata of the dots it rewrites) that of the first of its users that has one."""
+    takes the most common scope of the computation it calls, and so does a ``call`` (XLA:GPU
+    wraps runs of kernels into ``call(...), to_apply=%command_buffer``, a CUDA graph, and
+    the trace may name the graph's kernels after that call); an op still without one (XLA:CPU
+    drops the metadata of the dots it rewrites) that of the first of its users that has one.
+    (A reduction's ``to_apply`` region holds no scoped op, so it gives nothing.)"""
     own, calls, members, users = {}, {}, defaultdict(list), defaultdict(list)
     instructions = set()
     computation = None
@@ -51,10 +54,10 @@ def op_scopes(hlo_text: str, scopes) -> dict[str, str]:
             continue
         name = m.group(1)
         instructions.add(name)
+        members[computation].append(name)
         op = _HLO_OP_NAME.search(line)
         if op:
             own[name] = _scope_of(op.group(1), scopes)
-            members[computation].append(own[name])
         c = _HLO_CALLS.search(line)
         if c:
             calls[name] = c.group(1)
@@ -62,11 +65,16 @@ def op_scopes(hlo_text: str, scopes) -> dict[str, str]:
         for operand in re.findall(r"%([^\s,)]+)", body):
             users[operand].append(name)
     out = dict(own)
-    for name, callee in calls.items():
-        if out.get(name, "other") == "other":
-            inside = [sc for sc in members.get(callee, []) if sc != "other"]
-            if inside:
-                out[name] = max(set(inside), key=inside.count)
+    for _ in range(4):  # a command buffer's fusions may take theirs from their own callees (ties:
+        # the first scope by name, so the split does not depend on the hash seed)
+        changed = False
+        for name, callee in calls.items():
+            if out.get(name, "other") == "other":
+                inside = [out[i] for i in members.get(callee, []) if out.get(i, "other") != "other"]
+                if inside:
+                    out[name], changed = max(sorted(set(inside)), key=inside.count), True
+        if not changed:
+            break
     for _ in range(8):  # along chains of unattributed users
         changed = False
         for name, uses in users.items():
@@ -241,6 +249,35 @@ def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dic
             **scope_table(events, op_scopes(hlo_text, scopes), calls, wall_s),
             "repeats": repeat_table(events, calls),
             "device": device_activity(trace_events, calls, wall_s)}
+
+
+def op_table(trace_events) -> dict[str, dict[str, list]]:
+    """``{HLO module: {op: [launches, kernel ms]}}`` of a trace (`_op_events`): what the scope
+    split reads, small enough to keep where the trace itself is too large to move."""
+    out = defaultdict(lambda: defaultdict(lambda: [0, 0.0]))
+    for e in _op_events(trace_events):
+        row = out[e["args"].get("hlo_module", "?")][e["args"]["hlo_op"]]
+        row[0] += 1
+        row[1] += float(e.get("dur", 0.0)) / 1e3
+    return {m: dict(ops) for m, ops in out.items()}
+
+
+def saved_split(side_dir: str, scopes) -> dict[str, dict]:
+    """`scope_table` (per traced run) of every module with a ``<module>.hlo.txt.gz`` next to
+    the ``ops.json.gz`` in ``side_dir`` (as ``benchmarks/sac_vs_brax.py --trace`` writes
+    them), without the trace."""
+    with gzip.open(os.path.join(side_dir, "ops.json.gz"), "rt") as f:
+        table = json.load(f)
+    out = {}
+    for module, ops in table.items():
+        path = os.path.join(side_dir, f"{module}.hlo.txt.gz")
+        if not os.path.exists(path):
+            continue
+        with gzip.open(path, "rt") as f:
+            text = f.read()
+        events = [(op, 1e3 * ms / n) for op, (n, ms) in ops.items() for _ in range(n)]
+        out[module] = scope_table(events, op_scopes(text, scopes), 1, 0.0)
+    return out
 
 
 def modules(trace_events) -> dict[str, dict]:

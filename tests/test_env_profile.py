@@ -1,6 +1,9 @@
 """benchmarks/trace_split.py (env_profile.py --trace, sac_vs_brax.py --trace): HLO ops mapped to
 named scopes, nested host events counted once."""
 
+import gzip
+import json
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -69,6 +72,70 @@ def test_op_scopes_reads_the_first_scope_of_op_name():
         '  %neg.1 = f32[4]{0} negate(%x), metadata={op_name="jit(step)/other_thing/neg"}',
     ])
     assert trace_split.op_scopes(text, env_profile.STEP_SCOPES) == {"fusion.3": "physics", "copy.2": "observe", "neg.1": "other"}
+
+
+def test_op_scopes_gives_a_command_buffer_call_the_scope_of_its_kernels():
+    # XLA:GPU's CUDA graphs: call(...), to_apply=%command_buffer, the call without metadata, its
+    # fusions' scope read from their own fused computations; a reduce's region gives nothing
+    text = '\n'.join([
+        '%fused_computation.7 (param_0: f32[4]) -> f32[4] {',
+        '  ROOT %add.1 = f32[4]{0} add(%param_0, %param_0), metadata={op_name="jit(step)/vmap(physics)/add"}',
+        '}',
+        '%command_buffer (p: f32[4]) -> f32[4] {',
+        '  %fusion.2 = f32[4]{0} fusion(%p), kind=kLoop, calls=%fused_computation.7',
+        '  ROOT %fusion.4 = f32[4]{0} fusion(%fusion.2), kind=kLoop, calls=%fused_computation.7',
+        '}',
+        '%region_add (a: f32[], b: f32[]) -> f32[] {',
+        '  ROOT %add.9 = f32[] add(%a, %b)',
+        '}',
+        'ENTRY %main (x: f32[4]) -> f32[] {',
+        '  %call.3 = f32[4]{0} call(%x), to_apply=%command_buffer',
+        '  ROOT %reduce.5 = f32[] reduce(%x, %zero), dimensions={0}, to_apply=%region_add',
+        '}',
+    ])
+    got = trace_split.op_scopes(text, env_profile.STEP_SCOPES)
+    assert got["call.3"] == got["fusion.2"] == got["fusion.4"] == "physics"
+    assert got.get("reduce.5", "other") == "other"  # (unplaced ops are left out)
+    # a tie between two scopes goes to the first by name, whatever the hash seed
+    tie = '\n'.join([
+        '%fc (p: f32[4]) -> f32[4] {',
+        '  %a.1 = f32[4]{0} add(%p, %p), metadata={op_name="jit(step)/observe/add"}',
+        '  ROOT %m.1 = f32[4]{0} multiply(%a.1, %p), metadata={op_name="jit(step)/arm_ik/mul"}',
+        '}',
+        '  %fusion.9 = f32[4]{0} fusion(%x), kind=kLoop, calls=%fc',
+    ])
+    assert trace_split.op_scopes(tie, env_profile.STEP_SCOPES)["fusion.9"] == "arm_ik"
+
+
+def test_saved_op_table_splits_as_the_trace_does(tmp_path):
+    meta = [{"ph": "M", "name": "process_name", "pid": 7, "args": {"name": "/device:GPU:0"}}]
+    ev = lambda ts, dur, op, module="jit_step": {  # noqa: E731
+        "ph": "X", "pid": 7, "tid": 1, "ts": ts, "dur": dur, "name": op,
+        "args": {"hlo_op": op, "hlo_module": module}}
+    events = meta + [ev(0, 4, "fusion.3"), ev(10, 6, "fusion.3"), ev(20, 2, "copy.2"),
+                     ev(30, 5, "neg.1"), ev(40, 3, "fusion.1", "jit_other")]
+    table = trace_split.op_table(events)
+    assert table == {"jit_step": {"fusion.3": [2, pytest.approx(0.010)], "copy.2": [1, pytest.approx(0.002)],
+                                  "neg.1": [1, pytest.approx(0.005)]},
+                     "jit_other": {"fusion.1": [1, pytest.approx(0.003)]}}
+    text = '\n'.join([
+        'HloModule jit_step, entry_computation_layout={()->f32[4]}',
+        '  %fusion.3 = f32[4]{0} fusion(%p), kind=kLoop, metadata={op_name="jit(step)/vmap(physics)/while/body/add"}',
+        '  ROOT %copy.2 = f32[4]{0} copy(%x), metadata={op_name="jit(step)/observe/physics/mul"}',
+        '  %neg.1 = f32[4]{0} negate(%x), metadata={op_name="jit(step)/other_thing/neg"}',
+    ])
+    with gzip.open(tmp_path / "ops.json.gz", "wt") as f:
+        json.dump(table, f)
+    with gzip.open(tmp_path / "jit_step.hlo.txt.gz", "wt") as f:
+        f.write(text)
+    saved = trace_split.saved_split(str(tmp_path), env_profile.STEP_SCOPES)
+    live = trace_split.scope_table(trace_split.kernel_events(events, "jit_step"),
+                                   trace_split.op_scopes(text, env_profile.STEP_SCOPES), 1, 0.0)
+    assert list(saved) == ["jit_step"]  # no HLO text saved for jit_other
+    for scope, row in live["scopes"].items():
+        assert saved["jit_step"]["scopes"][scope]["launches"] == row["launches"]
+        assert saved["jit_step"]["scopes"][scope]["kernel_ms"] == pytest.approx(row["kernel_ms"])
+    assert saved["jit_step"]["scopes"]["physics"]["kernel_ms"] == pytest.approx(0.010)
 
 
 def test_device_activity_counts_every_device_event_once_in_the_busy_union():

@@ -24,10 +24,12 @@ def _run(sps, cpu, final, all_chunks=None):
     return run
 
 
-def _write(path, only, runs, device="gpu: NVIDIA H200", **changes):
+def _write(path, only, runs, device="gpu: NVIDIA H200", xla_flags=None, **changes):
     result = {"benchmark": "sac_vs_brax", "env": "installation", "device": device,
               "settings": {**SETTINGS, "only": only, "repeats": len(runs), **changes},
               only: {"runs": runs}}
+    if xla_flags is not None:  # files before the thirty-eighth session have no such key
+        result["xla_flags"] = xla_flags
     path.write_text(json.dumps(result))
     return str(path)
 
@@ -77,6 +79,13 @@ def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
     h100 = _write(tmp_path / "h100.json", "brax", [_run(9_000.0, 0.3, -70.0)], device="gpu: NVIDIA H100")
     with pytest.raises(ValueError, match="device 'gpu: NVIDIA H100' vs 'gpu: NVIDIA H200'"):
         svb.merge([ours, h100])
+    # other XLA flags compiled other programs; a file without the key ran without any
+    flags = "--xla_gpu_enable_command_buffer=FUSION,WHILE"
+    graphs = _write(tmp_path / "graphs.json", "brax", [_run(9_000.0, 0.3, -70.0)], xla_flags=flags)
+    with pytest.raises(ValueError, match=f"XLA_FLAGS '{flags}' vs ''"):
+        svb.merge([ours, graphs])
+    plain = _write(tmp_path / "plain.json", "brax", [_run(9_000.0, 0.3, -70.0)], xla_flags="")
+    assert svb.merge([ours, plain])["xla_flags"] == ""
 
 
 def test_merge_pools_other_seeds_older_files_and_retired_options_at_their_old_value(tmp_path):
