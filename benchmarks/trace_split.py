@@ -111,7 +111,8 @@ def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | 
     None without a ``wall_s``, e.g. for a trace that spans a compile);
     ``unattributed`` (events without ``hlo_op``, e.g. library kernels or copies the split by
     scope cannot place) and ``memcpy`` (copies, e.g. a ``while`` predicate to the host), each
-    ``{"events", "ms"}``. ``None`` when the trace has no device process (XLA:CPU)."""
+    ``{"events", "ms"}``, and ``memcpy_by_name`` (the copies by event name, e.g. ``MemcpyDtoH``
+    against ``MemcpyDtoD``). ``None`` when the trace has no device process (XLA:CPU)."""
     evs = _device_events(trace_events)
     if not evs:
         return None
@@ -128,10 +129,14 @@ def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | 
         return {"events": len(sel) / calls, "ms": sum(float(e.get("dur", 0.0)) for e in sel) / 1e3 / calls}
 
     busy_ms = busy / 1e3 / calls
+    copies = [e for e in evs if "memcpy" in e.get("name", "").lower()]
     return {"events": len(evs) / calls, "busy_ms": busy_ms,
             "idle_ms": None if wall_s is None else 1e3 * wall_s / calls - busy_ms,
             "unattributed": tally([e for e in evs if "hlo_op" not in e.get("args", {})]),
-            "memcpy": tally([e for e in evs if "memcpy" in e.get("name", "").lower()])}
+            "memcpy": tally(copies),
+            # by the event's name, which tells the direction (device to host, device to device)
+            "memcpy_by_name": {n: tally([e for e in copies if e.get("name") == n])
+                               for n in sorted({e.get("name", "") for e in copies})}}
 
 
 def describe_device(dev: dict, per: str = "call") -> str:

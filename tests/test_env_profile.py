@@ -155,6 +155,7 @@ def test_device_activity_counts_every_device_event_once_in_the_busy_union():
     assert got["events"] == 1.5
     assert got["unattributed"] == {"events": 1.0, "ms": pytest.approx(0.006)}  # (10 + 2) us / 2
     assert got["memcpy"] == {"events": 0.5, "ms": pytest.approx(0.001)}
+    assert got["memcpy_by_name"] == {"Memcpy DtoH": {"events": 0.5, "ms": pytest.approx(0.001)}}
     assert trace_split.device_activity(meta[1:] + [events[-1]], 1, 1.0) is None  # XLA:CPU trace
     spanning = trace_split.device_activity(events, calls=2, wall_s=None)  # e.g. a compile inside
     assert spanning["idle_ms"] is None and spanning["busy_ms"] == pytest.approx(0.0085)
