@@ -161,3 +161,5 @@ def test_device_activity_counts_every_device_event_once_in_the_busy_union():
     assert spanning["idle_ms"] is None and spanning["busy_ms"] == pytest.approx(0.0085)
     assert "idle" not in trace_split.describe_device(spanning) and \
         "idle 0.04 ms" in trace_split.describe_device(got)
+    once = trace_split.device_activity(events, calls=1, wall_s=None)  # the copies by name too
+    assert trace_split.describe_device(once).endswith("memcpy 1 (0.00 ms); Memcpy DtoH 1")
