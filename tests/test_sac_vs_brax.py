@@ -69,7 +69,7 @@ def test_merge_takes_the_finished_runs_of_a_file_cut_short(tmp_path):
     assert "brax" not in alone and "speedup_best_steps_per_second" not in alone
 
 
-def test_merge_refuses_files_run_with_other_settings_or_devices(tmp_path):
+def test_merge_refuses_files_run_with_other_settings_devices_or_xla_flags(tmp_path):
     ours = _write(tmp_path / "ours.json", "ours", [_run(10_000.0, 0.2, -50.0, 12_000.0)])
     other = _write(tmp_path / "brax.json", "brax", [_run(9_000.0, 0.3, -70.0)], num_envs=128)
     with pytest.raises(SystemExit):  # argparse's error: exit 2 with the message below
