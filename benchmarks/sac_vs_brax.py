@@ -377,15 +377,18 @@ def learning_summary(side_runs) -> dict:
     """Learning over one side's runs (seeds, repeats): the final evaluation return's mean and
     std (population) and, where the env has a success flag, the final evaluation success's mean,
     how many runs had any evaluation with a successful episode and how many learned (an
-    evaluation with at least `LEARNED_SUCCESS`)."""
+    evaluation with at least `LEARNED_SUCCESS`). Both count only evaluations after env step 0:
+    Brax also evaluates its untrained policy, which on the installation stage can succeed
+    (8 of 16 episodes on a CPU seed) without anything learned."""
     final = np.array([r["final_eval_return"] for r in side_runs], float)
     out = {"runs": len(side_runs), "final_return_mean": float(final.mean()),
            "final_return_std": float(final.std())}
     curves = [r["success_curve"] for r in side_runs if r.get("success_curve")]
     if len(curves) == len(side_runs):
         out["final_success_mean"] = float(np.mean([c[-1][1] for c in curves]))
-        out["runs_with_success"] = sum(any(v > 0 for _, v in c) for c in curves)
-        out["runs_learned"] = sum(any(v >= LEARNED_SUCCESS for _, v in c) for c in curves)
+        trained = [[v for step, v in c if step > 0] for c in curves]
+        out["runs_with_success"] = sum(any(v > 0 for v in c) for c in trained)
+        out["runs_learned"] = sum(any(v >= LEARNED_SUCCESS for v in c) for c in trained)
     return out
 
 

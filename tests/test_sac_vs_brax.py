@@ -179,12 +179,14 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
             return {"steps_per_second": 1000.0, "steps_per_second_all_chunks": 900.0,
                     "cpu_seconds_per_1k_steps": 0.2, "final_eval_return": returns[args.seed],
                     "curve": [[0, 0.0], [64, returns[args.seed]]],
-                    "success_curve": [[0, 0.0], [32, success[0]], [64, success[1]]]}
+                    "success_curve": [[0, success[2] if len(success) > 2 else 0.0],
+                                      [32, success[0]], [64, success[1]]]}
         return run
 
     monkeypatch.setattr(svb, "_env", lambda name: (None, 100))
     monkeypatch.setattr(svb, "run_ours", fake("ours", [1.0, 3.0, 5.0], [(0, 0), (0.5, 0), (0, 1)]))
-    monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0), (0, 0), (0, 0.25)]))
+    # Brax's seed 0: its untrained policy's evaluation at env step 0 succeeds, which is not learning
+    monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0, 1.0), (0, 0), (0, 0.25)]))
     result = svb.main(["--seed", "0", "1", "2", "--steps", "64", "--out", str(out)])
     assert calls == [("ours", 0), ("brax", 0), ("ours", 1), ("brax", 1), ("ours", 2), ("brax", 2)]
     assert saved == [0, 1, 2, 3, 4, 5]
