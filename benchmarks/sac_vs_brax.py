@@ -297,7 +297,8 @@ def run_brax(env, episode_length, args) -> dict:
     }
 
 
-SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache")
+SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache",
+             "zero_action_baseline")
 """Settings that may differ between result files `merge` pools (where, how often and with
 which seeds they ran; each run keeps its own seed)."""
 
@@ -491,6 +492,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="run nothing: pool the runs of these --out files (same settings and "
                         "device, e.g. an --only ours and an --only brax call) into one comparison")
     add_compile_cache_argument(p)
+    p.add_argument("--zero-action-baseline", action="store_true",
+                   help="also evaluate a policy that never acts (zero actions) on --eval-envs "
+                        "fresh episodes: the return and success of nothing learned")
     p.add_argument("--trace", metavar="DIR",
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
@@ -536,12 +540,50 @@ def main(argv=None):
                     with open(args.out, "w") as f:
                         json.dump({**results, "partial_runs": runs}, f, indent=2)
     summarize(results, runs)
+    if args.zero_action_baseline:
+        base = results["zero_action_baseline"] = zero_action_baseline(
+            env, episode_length, args.eval_envs, args.seed[0])
+        print(f"zero-action policy (never acts), {base['episodes']} episodes: return "
+              f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
+              + (f", success {base['success']:.2f}" if "success" in base else ""))
     if args.trace:
         results["trace"] = _trace_report(env, episode_length, _with_seed(args, args.seed[0]), sides)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
     return results
+
+
+def zero_action_baseline(env, episode_length: int, num_envs: int, seed: int) -> dict:
+    """Return (and success, where the env has the flag) of a policy that never acts, on
+    ``num_envs`` fresh episodes: what an evaluation scores with nothing learned, next to both
+    sides' curves. An episode is its steps up to its first ``done`` or ``episode_length``."""
+    key = jax.random.PRNGKey(seed)
+    flag = "success" in jax.eval_shape(env.reset, key).metrics
+
+    @jax.jit
+    def rollout(key):
+        state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+        zeros = jnp.zeros((num_envs, env.action_size))
+
+        def step(carry, _):
+            s, ret, alive, success = carry
+            nxt = jax.vmap(env.step)(s, zeros)
+            done = nxt.done > 0
+            ret = ret + jnp.where(alive, nxt.reward, 0.0)
+            if flag:
+                success = jnp.where(alive & done, nxt.metrics["success"], success)
+            return (nxt, ret, alive & ~done, success), None
+
+        init = (state, zeros[:, 0], jnp.ones((num_envs,), bool), zeros[:, 0])
+        (_, ret, _, success), _ = jax.lax.scan(step, init, None, length=episode_length)
+        return ret, success
+
+    ret, success = (np.asarray(x) for x in rollout(key))
+    out = {"episodes": num_envs, "return_mean": float(ret.mean()), "return_std": float(ret.std())}
+    if flag:
+        out["success"] = float((success > 0).mean())
+    return out
 
 
 def _with_seed(args, seed: int) -> argparse.Namespace:

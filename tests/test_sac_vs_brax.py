@@ -1,12 +1,16 @@
 """benchmarks/sac_vs_brax.py --merge: result files of one-side calls pooled into one comparison
-(no training here; the runs are written by hand)."""
+(no training here; the runs are written by hand), and its zero-action baseline."""
 
 import json
 import math
 
+import jax
+import numpy as np
 import pytest
+from sac_fixtures import ScriptedEnv
 from script_modules import load
 
+from mjxassembly.envs.pendulum import PendulumEnv
 from mjxassembly.sac import SACConfig
 
 svb = load("benchmarks/sac_vs_brax.py")
@@ -207,3 +211,26 @@ def test_fisher_p_is_the_two_sided_exact_test():
     # hand values: 0 of 36 against 2 of 13 (the hypergeometric tail, both sides) and equal rates
     assert svb.fisher_p(0, 36, 2, 13) == pytest.approx(0.06633, abs=1e-5)
     assert svb.fisher_p(1, 4, 1, 4) == pytest.approx(1.0)
+
+
+def test_zero_action_baseline_scores_a_policy_that_never_acts(monkeypatch, capsys):
+    # ScriptedEnv: 2-step episodes, reward -|a - u| with u ~ U(0, 1) drawn at reset, success
+    # where u < 0.5. Zero actions over a 5-step limit: the episode ends at its first done, so
+    # return -2u and success u < 0.5 (the env's steps after its end do not count)
+    env = ScriptedEnv(episode_steps=2, success_prob=0.5)
+    got = svb.zero_action_baseline(env, 5, 64, seed=7)
+    u = np.asarray(jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(7), 64)).pipeline_state[:, 0])
+    assert got["episodes"] == 64
+    assert got["return_mean"] == pytest.approx(-2 * u.mean(), rel=1e-5)
+    assert got["return_std"] == pytest.approx(2 * u.std(), rel=1e-4)
+    assert got["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["success"] < 1
+    assert "success" not in svb.zero_action_baseline(PendulumEnv(), 3, 2, seed=0)  # no flag
+    # main reports it next to the runs (here a stand-in for ours on Pendulum)
+    monkeypatch.setattr(svb, "run_ours", lambda env, episode_length, args: {
+        "steps_per_second": 1.0, "steps_per_second_all_chunks": 1.0, "cpu_seconds_per_1k_steps": 1.0,
+        "final_eval_return": 0.0, "curve": [[64, 0.0]], "success_curve": None})
+    result = svb.main(["--only", "ours", "--steps", "64", "--eval-envs", "3", "--seed", "7",
+                       "--zero-action-baseline"])
+    assert result["zero_action_baseline"]["episodes"] == 3
+    assert result["zero_action_baseline"]["return_mean"] < 0  # Pendulum's costs
+    assert "zero-action policy (never acts), 3 episodes: return" in capsys.readouterr().out
