@@ -42,7 +42,9 @@ Examples::
 and summarises each side's learning over the runs: the final evaluation return's mean and std
 and, on the installation env, the final evaluation success, how many runs had a successful
 evaluation episode at all, how many learned the stage (an evaluation with at least half its
-episodes successful) and Fisher's exact test of the two sides' learned counts.
+episodes successful; evaluations after env step 0 only, as Brax also scores its untrained
+policy) and Fisher's exact test of the two sides' learned counts. ``--zero-action-baseline``
+adds what a policy that never acts scores on fresh episodes, the level of nothing learned.
 
 Where both sides do not fit one process's time (the installation env on an H200: about
 130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
