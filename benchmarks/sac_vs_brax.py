@@ -608,9 +608,10 @@ def _trace_report(env, episode_length, args, sides) -> dict:
     report = {}
     for side in sides:
         events, path = trace_split.load_events(os.path.join(args.trace, side))
+        table = trace_split.op_table(events)  # everything below reads it, not the events again
         with gzip.open(os.path.join(args.trace, side, "ops.json.gz"), "wt") as f:
-            json.dump(trace_split.op_table(events), f)
-        mods = {m: per_1k(r) for m, r in trace_split.modules(events).items()}
+            json.dump(table, f)
+        mods = {m: per_1k(r) for m, r in trace_split.modules(table).items()}
         total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
         # everything the device streams ran, named or not, per 1k env steps (the traced run
         # includes its compile, so there is no idle time per step)
@@ -631,14 +632,13 @@ def _trace_report(env, episode_length, args, sides) -> dict:
                 text = compiled.as_text()
                 texts.setdefault(trace_split.module_name(text), text)
             for module, text in texts.items():
-                ops = trace_split.kernel_events(events, module)
-                if not ops:
+                if module not in table:
                     continue
                 with gzip.open(os.path.join(args.trace, side, f"{module}.hlo.txt.gz"), "wt") as f:
                     f.write(text)
-                table = trace_split.scope_table(ops, trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
+                split = trace_split.scope_table_of(table[module], trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
                 rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / args.steps] for op, ms in r["top_ops"]]}
-                        for k, r in table["scopes"].items()}
+                        for k, r in split["scopes"].items()}
                 report[side].setdefault("chunk_scopes", {})[module] = rows
                 print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
                     f"{k} {r['kernel_ms_per_1k']:.1f} / {r['launches_per_1k']:.0f}" for k, r in rows.items()))

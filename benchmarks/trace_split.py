@@ -175,15 +175,31 @@ def _leaves(events):
     return out
 
 
+def tally(events) -> dict[str, list]:
+    """``{op: [launches, kernel ms]}`` of ``(name, duration us)`` pairs (`kernel_events`)."""
+    out = defaultdict(lambda: [0, 0.0])
+    for name, dur in events:
+        row = out[name]
+        row[0] += 1
+        row[1] += dur / 1e3
+    return dict(out)
+
+
 def scope_table(events, scopes: dict[str, str], calls: int, wall_s: float) -> dict:
     """Kernel time and launches per call by scope, and the wall time per call not covered
     (``events``: `kernel_events`; ``scopes``: `op_scopes`)."""
+    return scope_table_of(tally(events), scopes, calls, wall_s)
+
+
+def scope_table_of(ops: dict[str, list], scopes: dict[str, str], calls: int, wall_s: float) -> dict:
+    """`scope_table` from one module's ``{op: [launches, kernel ms]}`` (`tally`, a module of
+    `op_table`)."""
     ms, count, op_ms = defaultdict(float), defaultdict(int), defaultdict(float)
-    for name, dur in events:
+    for name, (n, total) in ops.items():
         scope = scopes.get(name, "other")
-        ms[scope] += dur / 1e3 / calls
-        count[scope] += 1
-        op_ms[(scope, name)] += dur / 1e3 / calls
+        ms[scope] += total / calls
+        count[scope] += n
+        op_ms[(scope, name)] += total / calls
     kernel_ms = sum(ms.values())
     wall_ms = 1e3 * wall_s / calls
     return {"calls": calls, "wall_ms": wall_ms, "kernel_ms": kernel_ms,
@@ -199,15 +215,11 @@ def repeat_table(events, calls: int) -> list[dict]:
     scope metadata this still places an op: in a step of ``n`` substeps, ops run ``n`` times
     are the substep loop's, ops run once the step's own logic, other counts inner loops
     (a solver's iterations, taken as the batch's worst env under vmap)."""
-    count, ms = defaultdict(int), defaultdict(float)
-    for name, dur in events:
-        count[name] += 1
-        ms[name] += dur / 1e3 / calls
     rows = defaultdict(lambda: {"ops": 0, "kernel_ms": 0.0})
-    for name, n in count.items():
+    for n, total in tally(events).values():
         row = rows[round(n / calls, 1)]
         row["ops"] += 1
-        row["kernel_ms"] += ms[name]
+        row["kernel_ms"] += total / calls
     return [{"launches_per_call": k, **v} for k, v in sorted(rows.items(), key=lambda kv: -kv[1]["kernel_ms"])]
 
 
@@ -259,13 +271,12 @@ def split(out_dir: str, hlo_text: str, scopes, calls: int, wall_s: float) -> dic
 
 def op_table(trace_events) -> dict[str, dict[str, list]]:
     """``{HLO module: {op: [launches, kernel ms]}}`` of a trace (`_op_events`): what the scope
-    split reads, small enough to keep where the trace itself is too large to move."""
-    out = defaultdict(lambda: defaultdict(lambda: [0, 0.0]))
+    split reads (`scope_table_of`), small enough to keep where the trace itself is too large
+    to move."""
+    by_module = defaultdict(list)
     for e in _op_events(trace_events):
-        row = out[e["args"].get("hlo_module", "?")][e["args"]["hlo_op"]]
-        row[0] += 1
-        row[1] += float(e.get("dur", 0.0)) / 1e3
-    return {m: dict(ops) for m, ops in out.items()}
+        by_module[e["args"].get("hlo_module", "?")].append((e["args"]["hlo_op"], float(e.get("dur", 0.0))))
+    return {m: tally(events) for m, events in by_module.items()}
 
 
 def saved_split(side_dir: str, scopes) -> dict[str, dict]:
@@ -277,21 +288,14 @@ def saved_split(side_dir: str, scopes) -> dict[str, dict]:
     out = {}
     for module, ops in table.items():
         path = os.path.join(side_dir, f"{module}.hlo.txt.gz")
-        if not os.path.exists(path):
-            continue
-        with gzip.open(path, "rt") as f:
-            text = f.read()
-        events = [(op, 1e3 * ms / n) for op, (n, ms) in ops.items() for _ in range(n)]
-        out[module] = scope_table(events, op_scopes(text, scopes), 1, 0.0)
+        if os.path.exists(path):
+            with gzip.open(path, "rt") as f:
+                out[module] = scope_table_of(ops, op_scopes(f.read(), scopes), 1, 0.0)
     return out
 
 
-def modules(trace_events) -> dict[str, dict]:
-    """Kernel launches and kernel ms of every HLO module in a trace (`_op_events`), costliest
-    first."""
-    out = defaultdict(lambda: {"launches": 0, "kernel_ms": 0.0})
-    for e in _op_events(trace_events):
-        row = out[e["args"].get("hlo_module", "?")]
-        row["launches"] += 1
-        row["kernel_ms"] += float(e.get("dur", 0.0)) / 1e3
+def modules(table: dict[str, dict[str, list]]) -> dict[str, dict]:
+    """Kernel launches and kernel ms of every HLO module of an `op_table`, costliest first."""
+    out = {m: {"launches": sum(n for n, _ in ops.values()), "kernel_ms": sum(t for _, t in ops.values())}
+           for m, ops in table.items()}
     return dict(sorted(out.items(), key=lambda kv: -kv[1]["kernel_ms"]))

@@ -59,7 +59,7 @@ def test_trace_splits_a_jitted_function_by_named_scope(tmp_path):
     assert "observe" in out["scopes"]
     assert sum(s["kernel_ms"] for s in out["scopes"].values()) == pytest.approx(out["kernel_ms"])
     events, _ = trace_split.load_events(str(tmp_path))
-    per_module = trace_split.modules(events)
+    per_module = trace_split.modules(trace_split.op_table(events))
     assert per_module[out["module"]]["launches"] == pytest.approx(
         3 * sum(s["launches"] for s in out["scopes"].values()))
 
