@@ -80,7 +80,7 @@ from brax.envs.base import Env
 
 from mjxassembly.runs import add_compile_cache_argument
 from mjxassembly.sac import SACConfig, train
-from mjxassembly.sac.train import CHOICE_FIELDS
+from mjxassembly.sac.train import CHOICE_FIELDS, EPOCH_SCOPES, get_trainer
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sac_run  # noqa: E402  (benchmarks/sac_run.py)
@@ -544,7 +544,7 @@ def main(argv=None):
     summarize(results, runs)
     if args.zero_action_baseline:
         base = results["zero_action_baseline"] = zero_action_baseline(
-            env, episode_length, args.eval_envs, args.seed[0])
+            env, episode_length, _with_seed(args, args.seed[0]))
         print(f"zero-action policy (never acts), {base['episodes']} episodes: return "
               f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
               + (f", success {base['success']:.2f}" if "success" in base else ""))
@@ -556,35 +556,20 @@ def main(argv=None):
     return results
 
 
-def zero_action_baseline(env, episode_length: int, num_envs: int, seed: int) -> dict:
+def zero_action_baseline(env, episode_length: int, args) -> dict:
     """Return (and success, where the env has the flag) of a policy that never acts, on
-    ``num_envs`` fresh episodes: what an evaluation scores with nothing learned, next to both
-    sides' curves. An episode is its steps up to its first ``done`` or ``episode_length``."""
-    key = jax.random.PRNGKey(seed)
-    flag = "success" in jax.eval_shape(env.reset, key).metrics
-
-    @jax.jit
-    def rollout(key):
-        state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
-        zeros = jnp.zeros((num_envs, env.action_size))
-
-        def step(carry, _):
-            s, ret, alive, success = carry
-            nxt = jax.vmap(env.step)(s, zeros)
-            done = nxt.done > 0
-            ret = ret + jnp.where(alive, nxt.reward, 0.0)
-            if flag:
-                success = jnp.where(alive & done, nxt.metrics["success"], success)
-            return (nxt, ret, alive & ~done, success), None
-
-        init = (state, zeros[:, 0], jnp.ones((num_envs,), bool), zeros[:, 0])
-        (_, ret, _, success), _ = jax.lax.scan(step, init, None, length=episode_length)
-        return ret, success
-
-    ret, success = (np.asarray(x) for x in rollout(key))
-    out = {"episodes": num_envs, "return_mean": float(ret.mean()), "return_std": float(ret.std())}
-    if flag:
-        out["success"] = float((success > 0).mean())
+    ``--eval-envs`` fresh episodes from ``--seed``'s key: what an evaluation scores with nothing
+    learned, next to both sides' curves. It is ours' evaluation (`Trainer.evaluate`, the one
+    behind ours' curve, with its episode ends and success rule) of an actor whose parameters
+    are all zero, so its deterministic action ``tanh(mean)`` is 0; after an ours run it reuses
+    that run's compiled evaluation."""
+    trainer = get_trainer(env, _our_config(env, episode_length, args))
+    actor, _ = trainer.networks.init(jax.random.PRNGKey(0))
+    m = trainer.evaluate(jax.tree.map(jnp.zeros_like, actor), jax.random.PRNGKey(args.seed))
+    out = {"episodes": args.eval_envs, "return_mean": float(m["eval/episode_reward"]),
+           "return_std": float(m["eval/episode_reward_std"])}
+    if "eval/success_rate" in m:
+        out["success"] = float(m["eval/success_rate"])
     return out
 
 
@@ -599,8 +584,6 @@ def _trace_report(env, episode_length, args, sides) -> dict:
     costliest ops too). Next to each trace it writes ``ops.json.gz`` (`trace_split.op_table`)
     and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the split again without the
     trace, which on a GPU is hundreds of MB."""
-    from mjxassembly.sac.train import EPOCH_SCOPES, get_trainer
-
     def per_1k(row):  # a run's launches / kernel ms -> per 1,000 env steps
         return {"launches_per_1k": row["launches"] * 1000.0 / args.steps,
                 "kernel_ms_per_1k": row["kernel_ms"] * 1000.0 / args.steps}

@@ -10,7 +10,6 @@ import pytest
 from sac_fixtures import ScriptedEnv
 from script_modules import load
 
-from mjxassembly.envs.pendulum import PendulumEnv
 from mjxassembly.sac import SACConfig
 
 svb = load("benchmarks/sac_vs_brax.py")
@@ -218,19 +217,20 @@ def test_zero_action_baseline_scores_a_policy_that_never_acts(monkeypatch, capsy
     # where u < 0.5. Zero actions over a 5-step limit: the episode ends at its first done, so
     # return -2u and success u < 0.5 (the env's steps after its end do not count)
     env = ScriptedEnv(episode_steps=2, success_prob=0.5)
-    got = svb.zero_action_baseline(env, 5, 64, seed=7)
+    args = svb._with_seed(svb._parser().parse_args(["--eval-envs", "64", "--hidden", "8"]), 7)
+    got = svb.zero_action_baseline(env, 5, args)
     u = np.asarray(jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(7), 64)).pipeline_state[:, 0])
     assert got["episodes"] == 64
     assert got["return_mean"] == pytest.approx(-2 * u.mean(), rel=1e-5)
     assert got["return_std"] == pytest.approx(2 * u.std(), rel=1e-4)
     assert got["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["success"] < 1
-    assert "success" not in svb.zero_action_baseline(PendulumEnv(), 3, 2, seed=0)  # no flag
-    # main reports it next to the runs (here a stand-in for ours on Pendulum)
+    # main reports it next to the runs (here a stand-in for ours on Pendulum, no success flag)
     monkeypatch.setattr(svb, "run_ours", lambda env, episode_length, args: {
         "steps_per_second": 1.0, "steps_per_second_all_chunks": 1.0, "cpu_seconds_per_1k_steps": 1.0,
         "final_eval_return": 0.0, "curve": [[64, 0.0]], "success_curve": None})
-    result = svb.main(["--only", "ours", "--steps", "64", "--eval-envs", "3", "--seed", "7",
-                       "--zero-action-baseline"])
-    assert result["zero_action_baseline"]["episodes"] == 3
-    assert result["zero_action_baseline"]["return_mean"] < 0  # Pendulum's costs
+    result = svb.main(["--only", "ours", "--steps", "64", "--learning-starts", "8", "--eval-envs", "3",
+                       "--seed", "7", "--hidden", "8", "--zero-action-baseline"])
+    base = result["zero_action_baseline"]
+    assert base["episodes"] == 3 and "success" not in base
+    assert base["return_mean"] < 0  # Pendulum's costs
     assert "zero-action policy (never acts), 3 episodes: return" in capsys.readouterr().out
