@@ -146,7 +146,7 @@ def describe_device(dev: dict, per: str = "call") -> str:
             f"{dev['events']:.0f} events; without an HLO op {dev['unattributed']['events']:.0f} "
             f"({dev['unattributed']['ms']:.2f} ms); memcpy {dev['memcpy']['events']:.0f} "
             f"({dev['memcpy']['ms']:.2f} ms)" + "".join(
-                f"; {name} {row['events']:.0f}" for name, row in dev.get("memcpy_by_name", {}).items()))
+                f"; {name} {row['events']:.0f}" for name, row in dev["memcpy_by_name"].items()))
 
 
 def kernel_events(trace_events, module: str):
