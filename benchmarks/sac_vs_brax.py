@@ -80,7 +80,7 @@ from brax.envs.base import Env
 
 from mjxassembly.runs import add_compile_cache_argument
 from mjxassembly.sac import SACConfig, train
-from mjxassembly.sac.train import CHOICE_FIELDS, EPOCH_SCOPES, get_trainer
+from mjxassembly.sac.train import CHOICE_FIELDS, EPOCH_SCOPES, get_trainer, scan_while_alive
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sac_run  # noqa: E402  (benchmarks/sac_run.py)
@@ -125,6 +125,10 @@ class FirstStage(Env):
         steps = jnp.where(state.done > 0, 0.0, state.info["steps"]) + 1.0
         nxt = self.env.step(state, action)
         return nxt.replace(info={**nxt.info, "steps": steps})
+
+    def connector_distance(self, state):
+        """[] m: UR5e-1's tool to the nearest connector (`InstallationEnv.connector_distance`)."""
+        return self.env.connector_distance(state)
 
 
 def _env(name: str):
@@ -202,13 +206,14 @@ def run_ours(env, episode_length, args) -> dict:
             success.append((int(step), float(metrics["eval/success_rate"])))
 
     t0 = time.perf_counter()
-    _, m = train(env, config, progress_fn=progress)
+    params, m = train(env, config, progress_fn=progress)
+    wall = time.perf_counter() - t0
     rate = training_rate(chunks, args.learning_starts, args.num_envs)
     if not np.isfinite(rate):
         raise SystemExit(f"no chunk of ours ran gradient steps in every epoch: --steps {args.steps} "
                          f"with --num-evals {args.num_evals} chunks and --learning-starts "
                          f"{args.learning_starts}; raise --steps")
-    return {
+    run = {
         "steps_per_second": rate,
         "steps_per_second_all_chunks": m["steps_per_second"],
         "cpu_seconds_per_1k_steps": _cpu_per_1k(clock),
@@ -216,8 +221,13 @@ def run_ours(env, episode_length, args) -> dict:
         "curve": curve,
         "success_curve": success,
         "compile_seconds": m["compile_seconds"],
-        "wall_seconds": time.perf_counter() - t0,
+        "wall_seconds": wall,
     }
+    if args.outcomes:
+        actor_apply = get_trainer(env, config).networks.actor_apply
+        run["outcomes"] = episode_outcomes(env, episode_length, lambda obs: jnp.tanh(actor_apply(params, obs)[0]),
+                                           _outcome_key(args), args.eval_envs)
+    return run
 
 
 def _report(side: str, step, t0: float, metrics) -> None:
@@ -265,7 +275,7 @@ def run_brax(env, episode_length, args) -> dict:
         if "training/sps" in metrics:
             sps.append(float(metrics["training/sps"]))
 
-    brax_sac.train(
+    make_policy, params, _ = brax_sac.train(
         environment=env,
         num_timesteps=args.steps,
         episode_length=episode_length,
@@ -288,7 +298,7 @@ def run_brax(env, episode_length, args) -> dict:
         **kwargs,
     )
     steady = sps[1:] if len(sps) > 1 else sps
-    return {
+    run = {
         "steps_per_second": float(np.mean(steady)),
         "cpu_seconds_per_1k_steps": _cpu_per_1k(clock),
         "final_eval_return": curve[-1][1],
@@ -297,10 +307,15 @@ def run_brax(env, episode_length, args) -> dict:
         "wall_seconds": time.perf_counter() - t0,
         "device_put_replicated_shim": shimmed,
     }
+    if args.outcomes:
+        policy = make_policy(params, deterministic=True)
+        run["outcomes"] = episode_outcomes(env, episode_length, lambda obs: policy(obs, jax.random.PRNGKey(0))[0],
+                                           _outcome_key(args), args.eval_envs)
+    return run
 
 
 SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache",
-             "zero_action_baseline")
+             "zero_action_baseline", "outcomes")
 """Settings that may differ between result files `merge` pools (where, how often and with
 which seeds they ran; each run keeps its own seed)."""
 
@@ -345,6 +360,10 @@ def summarize(results: dict, runs: dict) -> dict:
                                                    if r.get("success_curve")]
             print(f"{'':6} eval success vs env steps (last run): "
                   + " ".join(f"{st}:{v:.2f}" for st, v in success))
+        outcomes = [r["outcomes"] for r in runs[side] if "outcomes" in r]
+        if outcomes:
+            results[side]["outcomes"] = pooled = pool_outcomes(outcomes)
+            print(f"{'':6} final policies ({len(outcomes)} runs), " + describe_outcomes(pooled))
         if len(runs[side]) > 1:
             results[side]["learning"] = learning = learning_summary(runs[side])
             print(f"{'':6} over {learning['runs']} runs: final eval return "
@@ -497,6 +516,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zero-action-baseline", action="store_true",
                    help="also evaluate a policy that never acts (zero actions) on --eval-envs "
                         "fresh episodes: the return and success of nothing learned")
+    p.add_argument("--outcomes", action="store_true",
+                   help="after each run, play its final deterministic policy on --eval-envs fresh "
+                        "episodes (the same for both sides and the zero-action policy) and report "
+                        "how they end (success, collision, cup crash, no IK, timeout), how close "
+                        "the tool comes to a connector and how much the policy moves")
     p.add_argument("--trace", metavar="DIR",
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
@@ -548,6 +572,11 @@ def main(argv=None):
         print(f"zero-action policy (never acts), {base['episodes']} episodes: return "
               f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
               + (f", success {base['success']:.2f}" if "success" in base else ""))
+        if args.outcomes:
+            zero = lambda obs: jnp.zeros(obs.shape[:-1] + (env.action_size,))  # noqa: E731
+            base["outcomes"] = episode_outcomes(env, episode_length, zero,
+                                                _outcome_key(_with_seed(args, args.seed[0])), args.eval_envs)
+            print("  outcomes: " + describe_outcomes(base["outcomes"]))
     if args.trace:
         results["trace"] = _trace_report(env, episode_length, _with_seed(args, args.seed[0]), sides)
     if args.out:
@@ -571,6 +600,93 @@ def zero_action_baseline(env, episode_length: int, args) -> dict:
     if "eval/success_rate" in m:
         out["success"] = float(m["eval/success_rate"])
     return out
+
+
+END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout", "running")
+"""How an episode of `episode_outcomes` ended: success, a failure cause of the installation env
+(`installation_task.FailureCause`, codes 1-5 in this order) or still running at the limit."""
+
+
+def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
+    """How ``episodes`` fresh episodes of a deterministic policy end, and where they go.
+
+    ``act`` maps a batch of observations ``[episodes, obs]`` to actions in [-1, 1]; each
+    episode runs until its first ``done`` or ``episode_length`` steps. Returns the mean
+    ``return_mean`` and ``length_mean``, ``abs_action_mean`` (mean |a| over the episodes' steps:
+    how much the policy moves) and, on an env with the installation env's ``success`` and
+    ``failure_cause`` metrics, ``ends`` (the fraction of episodes ending each way, `END_NAMES`)
+    and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
+    episodes of the tool's smallest and last distance to a connector over the states the
+    episode visited before its final transition; success is below 15 mm). This says what a
+    return is made of: whether a policy scores less than standing still by failing (which
+    way) or by drifting away from the connector."""
+    vstep = jax.vmap(env.step)
+    distance = getattr(env, "connector_distance", None)
+    traced = {}  # what the traced rollout found in the env's metrics
+
+    @jax.jit
+    def rollout(key):
+        state = jax.vmap(env.reset)(jax.random.split(key, episodes))
+        zeros = jnp.zeros((episodes,), jnp.float32)
+        has_ends = traced["ends"] = "failure_cause" in state.metrics and "success" in state.metrics
+
+        def step(carry, _):
+            state, alive, ret, length, action_sum, end, closest, last = carry
+            if distance is not None:
+                d = jax.vmap(distance)(state)
+                closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
+                last = jnp.where(alive > 0, d, last)
+            action = act(state.obs)
+            nxt = vstep(state, action)
+            ret = ret + alive * nxt.reward
+            length = length + alive
+            action_sum = action_sum + alive * jnp.mean(jnp.abs(action), axis=-1)
+            if has_ends:  # 0 success, 1-5 the failure causes; the running code stays otherwise
+                code = jnp.where(nxt.metrics["success"] > 0, 0, nxt.metrics["failure_cause"])
+                end = jnp.where((alive > 0) & (nxt.done > 0), code.astype(jnp.int32), end)
+            alive = alive * (1.0 - (nxt.done > 0))
+            return nxt, alive, ret, length, action_sum, end, closest, last
+
+        running = jnp.full((episodes,), len(END_NAMES) - 1, jnp.int32)
+        init = (state, zeros + 1.0, zeros, zeros, zeros, running, zeros + jnp.inf, zeros)
+        return scan_while_alive(step, init, episode_length, lambda c: c[1])[2:]
+
+    ret, length, action_sum, end, closest, last = jax.device_get(rollout(key))
+    out = {"episodes": episodes, "return_mean": float(ret.mean()), "length_mean": float(length.mean()),
+           "abs_action_mean": float(action_sum.sum() / max(length.sum(), 1.0))}
+    if traced["ends"]:
+        out["ends"] = {name: float(np.mean(end == i)) for i, name in enumerate(END_NAMES)}
+    if distance is not None:
+        out["closest_mm"] = float(1e3 * closest.mean())
+        out["last_mm"] = float(1e3 * last.mean())
+    return out
+
+
+def pool_outcomes(outcomes: list) -> dict:
+    """`episode_outcomes` of several runs as one: the episodes summed, every mean (and each end's
+    fraction) averaged over the runs, which all play the same number of episodes."""
+    out = {"episodes": sum(o["episodes"] for o in outcomes)}
+    for k in outcomes[0]:
+        if k == "ends":
+            out[k] = {name: float(np.mean([o[k][name] for o in outcomes])) for name in outcomes[0][k]}
+        elif k != "episodes":
+            out[k] = float(np.mean([o[k] for o in outcomes]))
+    return out
+
+
+def describe_outcomes(o: dict) -> str:
+    """One line of an `episode_outcomes` result."""
+    ends = ", ".join(f"{name} {v:.2f}" for name, v in o.get("ends", {}).items() if v > 0)
+    where = (f"; closest {o['closest_mm']:.1f} mm, last {o['last_mm']:.1f} mm"
+             if "closest_mm" in o else "")
+    return (f"{o['episodes']} episodes: return {o['return_mean']:.1f}, length {o['length_mean']:.1f}, "
+            f"mean |a| {o['abs_action_mean']:.2f}" + (f"; ends {ends}" if ends else "") + where)
+
+
+def _outcome_key(args):
+    """The episodes `episode_outcomes` scores for ``args.seed``: the same for both sides and
+    the zero-action policy, and not the evaluations' (``fold_in`` 1)."""
+    return jax.random.fold_in(jax.random.PRNGKey(args.seed), 1)
 
 
 def _with_seed(args, seed: int) -> argparse.Namespace:

@@ -5,6 +5,7 @@ import json
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from sac_fixtures import ScriptedEnv
@@ -149,11 +150,15 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
     args = argparse.Namespace(
         steps=256, num_envs=4, grad_updates=1, batch_size=16, hidden=[8, 8], lr=1e-3,
         discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
-        num_evals=2, eval_envs=4, seed=0,
+        num_evals=2, eval_envs=4, seed=0, outcomes=True,
         **{name: getattr(SACConfig(), name) for name in svb.OUR_OPTIONS})  # ours: the defaults
 
     class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
-        def step(self, state, action):  # of its input (Brax's evaluator adds "reward")
+        def reset(self, rng):  # of its input (Brax's evaluator adds "reward"), and it has
+            state = super().reset(rng)  # a failure cause (none here: every episode succeeds)
+            return state.replace(metrics={**state.metrics, "failure_cause": jnp.zeros(())})
+
+        def step(self, state, action):
             nxt = super().step(state, action)
             return nxt.replace(metrics={**state.metrics, **nxt.metrics})
 
@@ -163,6 +168,11 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         steps, rates = zip(*result["success_curve"])
         assert steps[-1] == 256 and len(rates) >= 2, run.__name__
         assert all(r == 1.0 for r in rates), (run.__name__, rates)
+        # --outcomes: each side's final policy played on fresh episodes, which all succeed
+        outcomes = result["outcomes"]
+        assert outcomes["episodes"] == 4 and outcomes["length_mean"] == 3.0, run.__name__
+        assert outcomes["ends"]["success"] == 1.0, (run.__name__, outcomes)
+        assert 0 < outcomes["abs_action_mean"] <= 1
 
 
 def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp_path, monkeypatch, capsys):
@@ -234,3 +244,47 @@ def test_zero_action_baseline_scores_a_policy_that_never_acts(monkeypatch, capsy
     assert base["episodes"] == 3 and "success" not in base
     assert base["return_mean"] < 0  # Pendulum's costs
     assert "zero-action policy (never acts), 3 episodes: return" in capsys.readouterr().out
+
+
+class _EndingEnv(ScriptedEnv):
+    """ScriptedEnv with the installation env's end metrics: an episode that does not succeed
+    ends in a collision (`FailureCause.COLLISION`), and the tool is ``u`` m from a connector."""
+
+    def reset(self, rng):
+        state = super().reset(rng)
+        return state.replace(metrics={**state.metrics, "failure_cause": jnp.zeros(())})
+
+    def step(self, state, action):
+        nxt = super().step(state, action)
+        failed = nxt.done * (1.0 - nxt.metrics["success"])
+        return nxt.replace(metrics={**nxt.metrics, "failure_cause": 2.0 * failed})
+
+    def connector_distance(self, state):
+        return state.pipeline_state[0]
+
+
+def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
+    from mjxassembly.envs.installation_task import FailureCause
+
+    # END_NAMES[1:6] are the failure causes' codes 1-5
+    assert svb.END_NAMES[1:6] == tuple(c.name.lower() for c in FailureCause if c != FailureCause.NONE)
+    env, key = _EndingEnv(episode_steps=3, success_prob=0.5), jax.random.PRNGKey(3)
+    u = np.asarray(jax.vmap(env.reset)(jax.random.split(key, 32)).pipeline_state[:, 0])
+    got = svb.episode_outcomes(env, 10, lambda obs: jnp.full(obs.shape[:-1] + (1,), 0.25), key, 32)
+    assert got["episodes"] == 32 and got["length_mean"] == 3.0  # the first done ends an episode
+    assert got["return_mean"] == pytest.approx(-3 * np.abs(0.25 - u).mean(), rel=1e-5)
+    assert got["abs_action_mean"] == pytest.approx(0.25)
+    assert got["ends"]["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["ends"]["success"] < 1
+    assert got["ends"]["collision"] == pytest.approx((u >= 0.5).mean())
+    assert sum(got["ends"].values()) == pytest.approx(1.0)
+    assert got["closest_mm"] == pytest.approx(1e3 * u.mean(), rel=1e-5) == got["last_mm"]
+    # an episode longer than the limit is still running at its end; an env without the end
+    # metrics or a distance gives the return, length and |a| only
+    cut = svb.episode_outcomes(env, 2, lambda obs: jnp.zeros(obs.shape[:-1] + (1,)), key, 32)
+    assert cut["ends"]["running"] == 1.0 and cut["length_mean"] == 2.0
+    plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, lambda obs: jnp.zeros(obs.shape[:-1] + (1,)), key, 4)
+    assert set(plain) == {"episodes", "return_mean", "length_mean", "abs_action_mean"}
+    pooled = svb.pool_outcomes([got, cut])
+    assert pooled["episodes"] == 64 and pooled["length_mean"] == 2.5
+    assert pooled["ends"]["running"] == 0.5
+    assert "ends success" in svb.describe_outcomes(got) and "closest" in svb.describe_outcomes(got)
