@@ -558,6 +558,8 @@ def main(argv=None):
                 traced = args.trace and repeat == 0 and i == 0
                 with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
                     runs[side].append({**run(env, episode_length, seed_args), "seed": seed})
+                if traced:  # read and saved at once: a job cut short in the other side keeps it
+                    results.setdefault("trace", {})[side] = _trace_side(env, episode_length, seed_args, side)
                 r = runs[side][-1]  # progress, so a run cut short still tells what it measured
                 print(f"[{side} seed {seed} run {repeat + 1}/{args.repeats}] "
                       f"{r['steps_per_second']:.0f} env steps/s, final eval {r['final_eval_return']:.1f}",
@@ -577,8 +579,6 @@ def main(argv=None):
             base["outcomes"] = episode_outcomes(env, episode_length, zero,
                                                 _outcome_key(_with_seed(args, args.seed[0])), args.eval_envs)
             print("  outcomes: " + describe_outcomes(base["outcomes"]))
-    if args.trace:
-        results["trace"] = _trace_report(env, episode_length, _with_seed(args, args.seed[0]), sides)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
@@ -694,56 +694,54 @@ def _with_seed(args, seed: int) -> argparse.Namespace:
     return argparse.Namespace(**{**vars(args), "seed": seed})
 
 
-def _trace_report(env, episode_length, args, sides) -> dict:
-    """Kernel launches / ms per 1k env steps of each side's traced run, by HLO module (the
-    three costliest printed), and ours by named scope of its training chunk (each scope's
-    costliest ops too). Next to each trace it writes ``ops.json.gz`` (`trace_split.op_table`)
-    and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the split again without the
-    trace, which on a GPU is hundreds of MB."""
+def _trace_side(env, episode_length, args, side) -> dict:
+    """Kernel launches / ms per 1k env steps of ``side``'s traced run (just ended), by HLO
+    module (the three costliest printed), and ours by named scope of its training chunk (each
+    scope's costliest ops too). Next to the trace it writes ``ops.json.gz``
+    (`trace_split.op_table`) and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the
+    split again without the trace, which on a GPU is hundreds of MB."""
     def per_1k(row):  # a run's launches / kernel ms -> per 1,000 env steps
         return {"launches_per_1k": row["launches"] * 1000.0 / args.steps,
                 "kernel_ms_per_1k": row["kernel_ms"] * 1000.0 / args.steps}
 
-    report = {}
-    for side in sides:
-        events, path = trace_split.load_events(os.path.join(args.trace, side))
-        table = trace_split.op_table(events)  # everything below reads it, not the events again
-        with gzip.open(os.path.join(args.trace, side, "ops.json.gz"), "wt") as f:
-            json.dump(table, f)
-        mods = {m: per_1k(r) for m, r in trace_split.modules(table).items()}
-        total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
-        # everything the device streams ran, named or not, per 1k env steps (the traced run
-        # includes its compile, so there is no idle time per step)
-        dev = trace_split.device_activity(events, args.steps / 1000.0, None)
-        report[side] = {"trace": path, "total": total, "modules": mods, "device": dev}
-        print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
-              f"{total['kernel_ms_per_1k']:.1f} kernel ms per 1k env steps; costliest modules: "
-              + ", ".join(f"{m} {r['kernel_ms_per_1k']:.1f} ms / {r['launches_per_1k']:.0f}"
-                          for m, r in list(mods.items())[:3]))
-        if dev is not None:
-            print("  " + trace_split.describe_device(dev, "1k env steps"))
-        if side == "ours":
-            trainer = get_trainer(env, _our_config(env, episode_length, args))
-            # Chunks of different lengths share the module name (and their ops' names), so
-            # the trace cannot tell them apart: one split over all of them.
-            texts = {}
-            for compiled in trainer._compiled.values():
-                text = compiled.as_text()
-                texts.setdefault(trace_split.module_name(text), text)
-            for module, text in texts.items():
-                if module not in table:
-                    continue
-                with gzip.open(os.path.join(args.trace, side, f"{module}.hlo.txt.gz"), "wt") as f:
-                    f.write(text)
-                split = trace_split.scope_table_of(table[module], trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
-                rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / args.steps] for op, ms in r["top_ops"]]}
-                        for k, r in split["scopes"].items()}
-                report[side].setdefault("chunk_scopes", {})[module] = rows
-                print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
-                    f"{k} {r['kernel_ms_per_1k']:.1f} / {r['launches_per_1k']:.0f}" for k, r in rows.items()))
-                if "other" in rows:  # what the split could not place, by name
-                    print("    other's costliest ops (ms per 1k env steps): " + ", ".join(
-                        f"{op} {ms:.2f}" for op, ms in rows["other"]["top_ops"][:4]))
+    events, path = trace_split.load_events(os.path.join(args.trace, side))
+    table = trace_split.op_table(events)  # everything below reads it, not the events again
+    with gzip.open(os.path.join(args.trace, side, "ops.json.gz"), "wt") as f:
+        json.dump(table, f)
+    mods = {m: per_1k(r) for m, r in trace_split.modules(table).items()}
+    total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
+    # everything the device streams ran, named or not, per 1k env steps (the traced run
+    # includes its compile, so there is no idle time per step)
+    dev = trace_split.device_activity(events, args.steps / 1000.0, None)
+    report = {"trace": path, "total": total, "modules": mods, "device": dev}
+    print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
+          f"{total['kernel_ms_per_1k']:.1f} kernel ms per 1k env steps; costliest modules: "
+          + ", ".join(f"{m} {r['kernel_ms_per_1k']:.1f} ms / {r['launches_per_1k']:.0f}"
+                      for m, r in list(mods.items())[:3]))
+    if dev is not None:
+        print("  " + trace_split.describe_device(dev, "1k env steps"))
+    if side == "ours":
+        trainer = get_trainer(env, _our_config(env, episode_length, args))
+        # Chunks of different lengths share the module name (and their ops' names), so
+        # the trace cannot tell them apart: one split over all of them.
+        texts = {}
+        for compiled in trainer._compiled.values():
+            text = compiled.as_text()
+            texts.setdefault(trace_split.module_name(text), text)
+        for module, text in texts.items():
+            if module not in table:
+                continue
+            with gzip.open(os.path.join(args.trace, side, f"{module}.hlo.txt.gz"), "wt") as f:
+                f.write(text)
+            split = trace_split.scope_table_of(table[module], trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
+            rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / args.steps] for op, ms in r["top_ops"]]}
+                    for k, r in split["scopes"].items()}
+            report.setdefault("chunk_scopes", {})[module] = rows
+            print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(
+                f"{k} {r['kernel_ms_per_1k']:.1f} / {r['launches_per_1k']:.0f}" for k, r in rows.items()))
+            if "other" in rows:  # what the split could not place, by name
+                print("    other's costliest ops (ms per 1k env steps): " + ", ".join(
+                    f"{op} {ms:.2f}" for op, ms in rows["other"]["top_ops"][:4]))
     return report
 
 

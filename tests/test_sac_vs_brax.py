@@ -288,3 +288,26 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert pooled["episodes"] == 64 and pooled["length_mean"] == 2.5
     assert pooled["ends"]["running"] == 0.5
     assert "ends success" in svb.describe_outcomes(got) and "closest" in svb.describe_outcomes(got)
+
+
+def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monkeypatch):
+    """``--trace``: ours' op table and chunk HLO are written as soon as its traced run ends, and
+    its report is in the partial ``--out`` file, so a job cut off during Brax's run (as on the
+    device in the thirty-ninth session) keeps them."""
+    trace_split = load("benchmarks/trace_split.py")
+
+    def cut(env, episode_length, args):
+        raise RuntimeError("device time ran out")
+
+    monkeypatch.setattr(svb, "run_brax", cut)
+    out = tmp_path / "r.json"
+    with pytest.raises(RuntimeError, match="device time"):
+        svb.main(["--env", "pendulum", "--steps", "64", "--num-envs", "2", "--grad-updates", "1",
+                  "--learning-starts", "16", "--num-evals", "2", "--eval-envs", "2", "--hidden", "8",
+                  "--trace", str(tmp_path / "trace"), "--out", str(out)])
+    report = json.loads(out.read_text())["trace"]["ours"]
+    assert report["total"]["launches_per_1k"] > 0 and report["chunk_scopes"]
+    split = trace_split.saved_split(str(tmp_path / "trace" / "ours"), svb.EPOCH_SCOPES)
+    (module, table), = split.items()  # the training chunk, split again from the saved files
+    assert {"env_step", "critic_update", "actor_update"} <= set(table["scopes"]), table["scopes"].keys()
+    assert set(report["chunk_scopes"][module]) == set(table["scopes"])
