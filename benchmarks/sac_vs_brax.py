@@ -225,8 +225,8 @@ def run_ours(env, episode_length, args) -> dict:
     }
     if args.outcomes:
         actor_apply = get_trainer(env, config).networks.actor_apply
-        run["outcomes"] = episode_outcomes(env, episode_length, lambda obs: jnp.tanh(actor_apply(params, obs)[0]),
-                                           _outcome_key(args), args.eval_envs)
+        act = lambda s: jnp.tanh(actor_apply(params, s.obs)[0])  # noqa: E731  (deterministic)
+        run["outcomes"] = episode_outcomes(env, episode_length, act, _outcome_key(args), args.eval_envs)
     return run
 
 
@@ -309,8 +309,8 @@ def run_brax(env, episode_length, args) -> dict:
     }
     if args.outcomes:
         policy = make_policy(params, deterministic=True)
-        run["outcomes"] = episode_outcomes(env, episode_length, lambda obs: policy(obs, jax.random.PRNGKey(0))[0],
-                                           _outcome_key(args), args.eval_envs)
+        act = lambda s: policy(s.obs, jax.random.PRNGKey(0))[0]  # noqa: E731
+        run["outcomes"] = episode_outcomes(env, episode_length, act, _outcome_key(args), args.eval_envs)
     return run
 
 
@@ -575,7 +575,7 @@ def main(argv=None):
               f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
               + (f", success {base['success']:.2f}" if "success" in base else ""))
         if args.outcomes:
-            zero = lambda obs: jnp.zeros(obs.shape[:-1] + (env.action_size,))  # noqa: E731
+            zero = lambda s: jnp.zeros(s.obs.shape[:-1] + (env.action_size,))  # noqa: E731
             base["outcomes"] = episode_outcomes(env, episode_length, zero,
                                                 _outcome_key(_with_seed(args, args.seed[0])), args.eval_envs)
             print("  outcomes: " + describe_outcomes(base["outcomes"]))
@@ -610,9 +610,11 @@ END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout"
 def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
     """How ``episodes`` fresh episodes of a deterministic policy end, and where they go.
 
-    ``act`` maps a batch of observations ``[episodes, obs]`` to actions in [-1, 1]; each
-    episode runs until its first ``done`` or ``episode_length`` steps. Returns the mean
-    ``return_mean`` and ``length_mean``, ``abs_action_mean`` (mean |a| over the episodes' steps:
+    ``act`` maps the batched `State` of the ``episodes`` envs to actions ``[episodes, A]`` in
+    [-1, 1] (a policy reads its ``obs``; a scripted one, e.g. the installation env's
+    ``scripted_action``, the state); each episode runs until its first ``done`` or
+    ``episode_length`` steps. Returns the mean ``return_mean`` and ``length_mean``,
+    ``abs_action_mean`` (mean |a| over the episodes' steps:
     how much the policy moves) and, on an env with the installation env's ``success`` and
     ``failure_cause`` metrics, ``ends`` (the fraction of episodes ending each way, `END_NAMES`)
     and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
@@ -636,7 +638,7 @@ def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
                 d = jax.vmap(distance)(state)
                 closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
                 last = jnp.where(alive > 0, d, last)
-            action = act(state.obs)
+            action = act(state)
             nxt = vstep(state, action)
             ret = ret + alive * nxt.reward
             length = length + alive
