@@ -225,8 +225,9 @@ def run_ours(env, episode_length, args) -> dict:
     }
     if args.outcomes:
         actor_apply = get_trainer(env, config).networks.actor_apply
-        act = lambda s: jnp.tanh(actor_apply(params, s.obs)[0])  # noqa: E731  (deterministic)
-        run["outcomes"] = episode_outcomes(env, episode_length, act, _outcome_key(args), args.eval_envs)
+        act = lambda p, s: jnp.tanh(actor_apply(p, s.obs)[0])  # noqa: E731  (deterministic)
+        run["outcomes"] = episode_outcomes(env, episode_length, act, params, _outcome_key(args),
+                                           args.eval_envs)
     return run
 
 
@@ -308,9 +309,9 @@ def run_brax(env, episode_length, args) -> dict:
         "device_put_replicated_shim": shimmed,
     }
     if args.outcomes:
-        policy = make_policy(params, deterministic=True)
-        act = lambda s: policy(s.obs, jax.random.PRNGKey(0))[0]  # noqa: E731
-        run["outcomes"] = episode_outcomes(env, episode_length, act, _outcome_key(args), args.eval_envs)
+        act = lambda p, s: make_policy(p, deterministic=True)(s.obs, jax.random.PRNGKey(0))[0]  # noqa: E731
+        run["outcomes"] = episode_outcomes(env, episode_length, act, params, _outcome_key(args),
+                                           args.eval_envs)
     return run
 
 
@@ -575,8 +576,8 @@ def main(argv=None):
               f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
               + (f", success {base['success']:.2f}" if "success" in base else ""))
         if args.outcomes:
-            zero = lambda s: jnp.zeros(s.obs.shape[:-1] + (env.action_size,))  # noqa: E731
-            base["outcomes"] = episode_outcomes(env, episode_length, zero,
+            zero = lambda _, s: jnp.zeros(s.obs.shape[:-1] + (env.action_size,))  # noqa: E731
+            base["outcomes"] = episode_outcomes(env, episode_length, zero, (),
                                                 _outcome_key(_with_seed(args, args.seed[0])), args.eval_envs)
             print("  outcomes: " + describe_outcomes(base["outcomes"]))
     if args.out:
@@ -607,12 +608,14 @@ END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout"
 (`installation_task.FailureCause`, codes 1-5 in this order) or still running at the limit."""
 
 
-def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
+def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) -> dict:
     """How ``episodes`` fresh episodes of a deterministic policy end, and where they go.
 
-    ``act`` maps the batched `State` of the ``episodes`` envs to actions ``[episodes, A]`` in
-    [-1, 1] (a policy reads its ``obs``; a scripted one, e.g. the installation env's
-    ``scripted_action``, the state); each episode runs until its first ``done`` or
+    ``act(params, state)`` maps the batched `State` of the ``episodes`` envs to actions
+    ``[episodes, A]`` in [-1, 1] (a policy reads its ``obs``; a scripted one, e.g. the
+    installation env's ``scripted_action``, the state). ``params`` (any pytree) is an argument
+    of the compiled rollout, not a constant baked into it, so the compile cache serves runs
+    that differ only in their parameters. Each episode runs until its first ``done`` or
     ``episode_length`` steps. Returns the mean ``return_mean`` and ``length_mean``,
     ``abs_action_mean`` (mean |a| over the episodes' steps:
     how much the policy moves) and, on an env with the installation env's ``success`` and
@@ -627,7 +630,7 @@ def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
     traced = {}  # what the traced rollout found in the env's metrics
 
     @jax.jit
-    def rollout(key):
+    def rollout(params, key):
         state = jax.vmap(env.reset)(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,), jnp.float32)
         has_ends = traced["ends"] = "failure_cause" in state.metrics and "success" in state.metrics
@@ -638,7 +641,7 @@ def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
                 d = jax.vmap(distance)(state)
                 closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
                 last = jnp.where(alive > 0, d, last)
-            action = act(state)
+            action = act(params, state)
             nxt = vstep(state, action)
             ret = ret + alive * nxt.reward
             length = length + alive
@@ -653,7 +656,7 @@ def episode_outcomes(env, episode_length: int, act, key, episodes: int) -> dict:
         init = (state, zeros + 1.0, zeros, zeros, zeros, running, zeros + jnp.inf, zeros)
         return scan_while_alive(step, init, episode_length, lambda c: c[1])[2:]
 
-    ret, length, action_sum, end, closest, last = jax.device_get(rollout(key))
+    ret, length, action_sum, end, closest, last = jax.device_get(rollout(params, key))
     out = {"episodes": episodes, "return_mean": float(ret.mean()), "length_mean": float(length.mean()),
            "abs_action_mean": float(action_sum.sum() / max(length.sum(), 1.0))}
     if traced["ends"]:

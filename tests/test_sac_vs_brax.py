@@ -270,7 +270,7 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert svb.END_NAMES[1:6] == tuple(c.name.lower() for c in FailureCause if c != FailureCause.NONE)
     env, key = _EndingEnv(episode_steps=3, success_prob=0.5), jax.random.PRNGKey(3)
     u = np.asarray(jax.vmap(env.reset)(jax.random.split(key, 32)).pipeline_state[:, 0])
-    got = svb.episode_outcomes(env, 10, lambda s: jnp.full(s.obs.shape[:-1] + (1,), 0.25), key, 32)
+    got = svb.episode_outcomes(env, 10, lambda p, s: jnp.full(s.obs.shape[:-1] + (1,), p), 0.25, key, 32)
     assert got["episodes"] == 32 and got["length_mean"] == 3.0  # the first done ends an episode
     assert got["return_mean"] == pytest.approx(-3 * np.abs(0.25 - u).mean(), rel=1e-5)
     assert got["abs_action_mean"] == pytest.approx(0.25)
@@ -280,10 +280,10 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert got["closest_mm"] == pytest.approx(1e3 * u.mean(), rel=1e-5) == got["last_mm"]
     # an episode longer than the limit is still running at its end; an env without the end
     # metrics or a distance gives the return, length and |a| only
-    cut = svb.episode_outcomes(env, 2, lambda s: jnp.zeros(s.obs.shape[:-1] + (1,)), key, 32)
+    cut = svb.episode_outcomes(env, 2, lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,)), (), key, 32)
     assert cut["ends"]["running"] == 1.0 and cut["length_mean"] == 2.0
-    zero = lambda s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
-    plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, zero, key, 4)
+    zero = lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
+    plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, zero, (), key, 4)
     assert set(plain) == {"episodes", "return_mean", "length_mean", "abs_action_mean"}
     pooled = svb.pool_outcomes([got, cut])
     assert pooled["episodes"] == 64 and pooled["length_mean"] == 2.5
