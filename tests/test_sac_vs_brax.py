@@ -189,11 +189,16 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
             partial = json.loads(out.read_text())["partial_runs"] if out.exists() else {}
             saved.append(sum(len(r) for r in partial.values()))
             success = successes[args.seed]
-            return {"steps_per_second": 1000.0, "steps_per_second_all_chunks": 900.0,
-                    "cpu_seconds_per_1k_steps": 0.2, "final_eval_return": returns[args.seed],
-                    "curve": [[0, 0.0], [64, returns[args.seed]]],
-                    "success_curve": [[0, success[2] if len(success) > 2 else 0.0],
-                                      [32, success[0]], [64, success[1]]]}
+            got = {"steps_per_second": 1000.0, "steps_per_second_all_chunks": 900.0,
+                   "cpu_seconds_per_1k_steps": 0.2, "final_eval_return": returns[args.seed],
+                   "curve": [[0, 0.0], [64, returns[args.seed]]],
+                   "success_curve": [[0, success[2] if len(success) > 2 else 0.0],
+                                     [32, success[0]], [64, success[1]]]}
+            if side == "ours":  # as with --outcomes: the final policy's episodes
+                got["outcomes"] = {"episodes": 4, "return_mean": returns[args.seed], "length_mean": 10.0,
+                                   "abs_action_mean": 0.1,
+                                   "ends": {"success": success[1], "timeout": 1.0 - success[1]}}
+            return got
         return run
 
     monkeypatch.setattr(svb, "_env", lambda name: (None, 100))
@@ -211,7 +216,11 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     # learned: an evaluation at >= half success (ours' seed 1 at exactly 0.5 counts, Brax's 0.25 not)
     assert (ours["runs_learned"], brax["runs_learned"]) == (2, 0)
     assert result["learned_fisher_p"] == pytest.approx(0.4)  # 2 of 3 against 0 of 3
+    # the final policies' outcomes pooled over the side's runs (seed 2's ended in success)
+    assert result["ours"]["outcomes"]["ends"] == {"success": pytest.approx(1 / 3), "timeout": pytest.approx(2 / 3)}
+    assert result["ours"]["outcomes"]["return_mean"] == 3.0 and "outcomes" not in result["brax"]
     printed = capsys.readouterr().out
+    assert "final policies (3 runs), 12 episodes: return 3.0, length 10.0, mean |a| 0.10; ends success 0.33" in printed
     assert "runs with a successful eval episode 2, runs that learned 2" in printed
     assert "ours 2 of 3, brax 0 of 3, Fisher's exact test two-sided p = 0.40" in printed
 
