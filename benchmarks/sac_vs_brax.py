@@ -45,6 +45,10 @@ evaluation episode at all, how many learned the stage (an evaluation with at lea
 episodes successful; evaluations after env step 0 only, as Brax also scores its untrained
 policy) and Fisher's exact test of the two sides' learned counts. ``--zero-action-baseline``
 adds what a policy that never acts scores on fresh episodes, the level of nothing learned.
+``--outcomes`` plays each run's final deterministic policy (and, with the baseline, the
+zero-action one) on the same fresh episodes and reports how they end (success, collision, cup
+crash, no IK, timeout), how close the tool comes to a connector and how much the policy moves:
+what a return below standing still is made of.
 
 Where both sides do not fit one process's time (the installation env on an H200: about
 130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
