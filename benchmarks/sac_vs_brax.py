@@ -135,16 +135,19 @@ class FirstStage(Env):
         return self.env.connector_distance(state)
 
 
-def _env(name: str):
+def _env(name: str, success_scale: float = 1.0):
+    """``(env, episode length)`` of ``--env``; ``success_scale``: the installation env's
+    `RewardConfig.success_scale` (1: the thesis's R3)."""
     if name == "pendulum":
         from mjxassembly.envs.pendulum import PendulumConfig, PendulumEnv
 
         # No built-in time limit: both trainers impose the same 200 steps as truncation.
         return PendulumEnv(PendulumConfig(max_episode_steps=None)), 200
     from mjxassembly import curriculum
-    from mjxassembly.envs.installation import InstallationEnv
+    from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
+    from mjxassembly.envs.installation_task import RewardConfig
 
-    env = InstallationEnv()
+    env = InstallationEnv(InstallationConfig(reward_config=RewardConfig(success_scale=success_scale)))
     tables = curriculum.compile_tables(curriculum.load("task1"), curriculum.CurriculumConfig())
     return FirstStage(env, tables.vectors[0, 0]), env.config.max_steps
 
@@ -521,6 +524,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--zero-action-baseline", action="store_true",
                    help="also evaluate a policy that never acts (zero actions) on --eval-envs "
                         "fresh episodes: the return and success of nothing learned")
+    p.add_argument("--success-scale", type=float, default=1.0,
+                   help="installation env: factor on its reward's success term, the same for both "
+                        "sides (RewardConfig.success_scale; 1: the thesis's R3, where succeeding is "
+                        "worth about 14%% more than standing still on stage 1)")
     p.add_argument("--outcomes", action="store_true",
                    help="after each run, play its final deterministic policy on --eval-envs fresh "
                         "episodes (the same for both sides and the zero-action policy) and report "
@@ -545,7 +552,11 @@ def main(argv=None):
             with open(args.out, "w") as f:
                 json.dump(results, f, indent=2)
         return results
-    env, episode_length = _env(args.env)
+    if args.success_scale != 1.0 and args.env != "installation":
+        p.error("--success-scale is the installation env's (its reward's success term)")
+    if not args.success_scale > 0:
+        p.error(f"--success-scale must be positive, got {args.success_scale}")
+    env, episode_length = _env(args.env, args.success_scale)
     results = {
         "benchmark": "sac_vs_brax",
         "env": args.env,

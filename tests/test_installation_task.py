@@ -178,6 +178,13 @@ def test_r2_hand_computed():
     np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 1.0, 40, 100, CFG), -75.1521, rtol=1e-5)
     # success at d = 0, aligned, 0.25 m from the screw: 2*100*(1 - 0.5) + r_t(0, 0) = 100 + 2 = 102
     np.testing.assert_allclose(task.reward_r2(0.0, 0.0, 0.25, 1.0, 0.0, 60, 100, CFG), 102.0, rtol=1e-6)
+    # success_scale scales the success term only: 3 * 100 + 2 = 302 (and R3 on top: 302.25);
+    # a step without success pays r_t whatever the scale
+    tripled = RewardConfig(success_scale=3.0)
+    np.testing.assert_allclose(task.reward_r2(0.0, 0.0, 0.25, 1.0, 0.0, 60, 100, tripled), 302.0, rtol=1e-6)
+    np.testing.assert_allclose(task.reward_r3(0.0, 0.0, 0.25, 1.0, 0.0, 60, 100, 0.25, 0.5, tripled), 302.25,
+                               rtol=1e-6)
+    np.testing.assert_allclose(task.reward_r2(0.1, 1.0, 0.2, 0.0, 0.0, 40, 100, tripled), rt, rtol=1e-6)
 
 
 def test_r3_hand_computed():

@@ -201,7 +201,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
             return got
         return run
 
-    monkeypatch.setattr(svb, "_env", lambda name: (None, 100))
+    monkeypatch.setattr(svb, "_env", lambda name, success_scale: (None, 100))
     monkeypatch.setattr(svb, "run_ours", fake("ours", [1.0, 3.0, 5.0], [(0, 0), (0.5, 0), (0, 1)]))
     # Brax's seed 0: its untrained policy's evaluation at env step 0 succeeds, which is not learning
     monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0, 1.0), (0, 0), (0, 0.25)]))
@@ -321,3 +321,27 @@ def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monk
     (module, table), = split.items()  # the training chunk, split again from the saved files
     assert {"env_step", "critic_update", "actor_update"} <= set(table["scopes"]), table["scopes"].keys()
     assert set(report["chunk_scopes"][module]) == set(table["scopes"])
+
+
+def test_success_scale_reaches_the_env_of_both_sides_and_bad_values_are_refused(monkeypatch, capsys):
+    seen = []
+
+    def env(name, success_scale):
+        seen.append((name, success_scale))
+        raise SystemExit(0)  # nothing to train here
+
+    monkeypatch.setattr(svb, "_env", env)
+    with pytest.raises(SystemExit):
+        svb.main(["--env", "installation", "--success-scale", "2"])
+    assert seen == [("installation", 2.0)]
+    for bad in (["--env", "pendulum", "--success-scale", "2"], ["--env", "installation", "--success-scale", "0"]):
+        with pytest.raises(SystemExit) as e:
+            svb.main(bad)
+        assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--success-scale is the installation env's" in err and "must be positive, got 0.0" in err
+    # the env itself: the success term scaled in its config, nothing else changed
+    from mjxassembly.envs.installation_task import RewardConfig
+
+    built, _ = load("benchmarks/sac_vs_brax.py")._env("installation", 2.0)
+    assert built.env.config.reward_config == RewardConfig(success_scale=2.0)

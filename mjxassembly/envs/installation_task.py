@@ -469,6 +469,14 @@ class RewardConfig:
     the critic values living on early in training (measured: SAC on Task 1 stage 1 learned
     to crash within 7 steps, entropy -19, after 3,000 steps). Discounted, the lump is
     -100 + 1.65 x 60.9 = +0.5 and the failure costs exactly ``ep_max`` of discounted value."""
+    success_scale: float = 1.0
+    """Factor on R2's and R3's success term ``2 ep_max (1 - normalize(D_cs))`` (1: the thesis).
+    Not the thesis; for experiments on how much succeeding must be worth. On Task 1 stage 1
+    (every start 34.5 mm from the connector, r_t = 1.708) a critic that bootstraps through the
+    time limit values standing still at 1.708 / (1 - 0.99) = 170.8 and the straight approach
+    at 194.2 (13 steps, the success step paying 197.1): at 1, succeeding is worth only about
+    14 % more than doing nothing (RESULTS.md, "Thirty-ninth session: what the final policies
+    do")."""
 
     def __post_init__(self):
         for field in dataclasses.fields(self):
@@ -543,7 +551,7 @@ def reward_r2(min_distance, axis_angle, screw_distance, success, failure, steps_
     """R2, Eq. (3-12). Scalars; returns [].
 
     ``R2 = Failure (-ep_max + r_t ep_remain) + Success (2 ep_max (1 - normalize(D_cs))) + r_t``
-    with ``ep_max = max_steps`` (100) and ``ep_remain = steps_remaining`` (steps left after this
+    (the success term times ``cfg.success_scale``, 1 as printed) with ``ep_max = max_steps`` (100) and ``ep_remain = steps_remaining`` (steps left after this
     one): a failure costs ``ep_max`` but is paid the current r_t for every step it will not
     take, so failing near a connector is still worth more than failing far away. The steps not
     taken are discounted by ``cfg.failure_discount`` gamma (``ep_remain`` becomes
@@ -557,7 +565,8 @@ def reward_r2(min_distance, axis_angle, screw_distance, success, failure, steps_
     remaining = n if g == 1.0 else g * (1.0 - g ** n) / (1.0 - g)
     return (
         failure * (-max_steps + rt * remaining)
-        + success * (2.0 * max_steps * (1.0 - normalize(screw_distance, cfg.screw_distance_range)))
+        + success * (cfg.success_scale * 2.0 * max_steps
+                     * (1.0 - normalize(screw_distance, cfg.screw_distance_range)))
         + rt
     )
 
