@@ -591,10 +591,7 @@ def main(argv=None):
               f"{base['return_mean']:.1f} +- {base['return_std']:.1f}"
               + (f", success {base['success']:.2f}" if "success" in base else ""))
         if args.outcomes:
-            zero = lambda _, s: jnp.zeros(s.obs.shape[:-1] + (env.action_size,))  # noqa: E731
-            base["outcomes"] = episode_outcomes(env, episode_length, zero, (),
-                                                _outcome_key(_with_seed(args, args.seed[0])), args.eval_envs)
-            print("  outcomes: " + describe_outcomes(base["outcomes"]))
+            print("  outcomes: " + describe_outcomes(base))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
@@ -603,19 +600,13 @@ def main(argv=None):
 
 def zero_action_baseline(env, episode_length: int, args) -> dict:
     """Return (and success, where the env has the flag) of a policy that never acts, on
-    ``--eval-envs`` fresh episodes from ``--seed``'s key: what an evaluation scores with nothing
-    learned, next to both sides' curves. It is ours' evaluation (`Trainer.evaluate`, the one
-    behind ours' curve, with its episode ends and success rule) of an actor whose parameters
-    are all zero, so its deterministic action ``tanh(mean)`` is 0; after an ours run it reuses
-    that run's compiled evaluation."""
-    trainer = get_trainer(env, _our_config(env, episode_length, args))
-    actor, _ = trainer.networks.init(jax.random.PRNGKey(0))
-    m = trainer.evaluate(jax.tree.map(jnp.zeros_like, actor), jax.random.PRNGKey(args.seed))
-    out = {"episodes": args.eval_envs, "return_mean": float(m["eval/episode_reward"]),
-           "return_std": float(m["eval/episode_reward_std"])}
-    if "eval/success_rate" in m:
-        out["success"] = float(m["eval/success_rate"])
-    return out
+    ``--eval-envs`` fresh episodes: what an evaluation scores with nothing learned, next to
+    both sides' curves. It is `episode_outcomes` of the zero policy on the episodes the runs'
+    final policies play (`_outcome_key`), whose episode ends and success rule are those of
+    ours' evaluation (the first ``done`` ends an episode; success is the env's flag at it), so
+    it holds the outcome fields too."""
+    zero = lambda _, s: jnp.zeros(s.obs.shape[:-1] + (env.action_size,))  # noqa: E731
+    return episode_outcomes(env, episode_length, zero, (), _outcome_key(args), args.eval_envs)
 
 
 END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout", "running")
@@ -631,27 +622,28 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
     installation env's ``scripted_action``, the state). ``params`` (any pytree) is an argument
     of the compiled rollout, not a constant baked into it, so the compile cache serves runs
     that differ only in their parameters. Each episode runs until its first ``done`` or
-    ``episode_length`` steps. Returns the mean ``return_mean`` and ``length_mean``,
-    ``abs_action_mean`` (mean |a| over the episodes' steps:
-    how much the policy moves) and, on an env with the installation env's ``success`` and
-    ``failure_cause`` metrics, ``ends`` (the fraction of episodes ending each way, `END_NAMES`)
-    and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
+    ``episode_length`` steps. Returns ``return_mean`` and ``return_std`` (population),
+    ``length_mean``, ``abs_action_mean`` (mean |a| over the episodes' steps:
+    how much the policy moves) and, on an env with a ``success`` metric, ``success`` (the
+    fraction of episodes whose end had the flag, as ours' evaluation counts it) and, with the
+    installation env's ``failure_cause`` metric too, ``ends`` (the fraction of episodes ending
+    each way, `END_NAMES`) and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
     episodes of the tool's smallest and last distance to a connector over the states the
     episode visited before its final transition; success is below 15 mm). This says what a
     return is made of: whether a policy scores less than standing still by failing (which
     way) or by drifting away from the connector."""
     vstep = jax.vmap(env.step)
     distance = getattr(env, "connector_distance", None)
-    traced = {}  # what the traced rollout found in the env's metrics
 
     @jax.jit
-    def rollout(params, key):
+    def rollout(params, key):  # None for what the env does not report
         state = jax.vmap(env.reset)(jax.random.split(key, episodes))
         zeros = jnp.zeros((episodes,), jnp.float32)
-        has_ends = traced["ends"] = "failure_cause" in state.metrics and "success" in state.metrics
+        has_success = "success" in state.metrics
+        has_ends = has_success and "failure_cause" in state.metrics
 
         def step(carry, _):
-            state, alive, ret, length, action_sum, end, closest, last = carry
+            state, alive, ret, length, action_sum, success, end, closest, last = carry
             if distance is not None:
                 d = jax.vmap(distance)(state)
                 closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
@@ -661,22 +653,31 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
             ret = ret + alive * nxt.reward
             length = length + alive
             action_sum = action_sum + alive * jnp.mean(jnp.abs(action), axis=-1)
+            ends_now = (alive > 0) & (nxt.done > 0)
+            if has_success:
+                success = jnp.where(ends_now, nxt.metrics["success"] > 0, success)
             if has_ends:  # 0 success, 1-5 the failure causes; the running code stays otherwise
                 code = jnp.where(nxt.metrics["success"] > 0, 0, nxt.metrics["failure_cause"])
-                end = jnp.where((alive > 0) & (nxt.done > 0), code.astype(jnp.int32), end)
+                end = jnp.where(ends_now, code.astype(jnp.int32), end)
             alive = alive * (1.0 - (nxt.done > 0))
-            return nxt, alive, ret, length, action_sum, end, closest, last
+            return nxt, alive, ret, length, action_sum, success, end, closest, last
 
         running = jnp.full((episodes,), len(END_NAMES) - 1, jnp.int32)
-        init = (state, zeros + 1.0, zeros, zeros, zeros, running, zeros + jnp.inf, zeros)
-        return scan_while_alive(step, init, episode_length, lambda c: c[1])[2:]
+        init = (state, zeros + 1.0, zeros, zeros, zeros, zeros > 0, running, zeros + jnp.inf, zeros)
+        ret, length, action_sum, success, end, closest, last = scan_while_alive(
+            step, init, episode_length, lambda c: c[1])[2:]
+        return (ret, length, action_sum, success if has_success else None, end if has_ends else None,
+                *((closest, last) if distance is not None else (None, None)))
 
-    ret, length, action_sum, end, closest, last = jax.device_get(rollout(params, key))
-    out = {"episodes": episodes, "return_mean": float(ret.mean()), "length_mean": float(length.mean()),
+    ret, length, action_sum, success, end, closest, last = jax.device_get(rollout(params, key))
+    out = {"episodes": episodes, "return_mean": float(ret.mean()), "return_std": float(ret.std()),
+           "length_mean": float(length.mean()),
            "abs_action_mean": float(action_sum.sum() / max(length.sum(), 1.0))}
-    if traced["ends"]:
+    if success is not None:
+        out["success"] = float(success.mean())
+    if end is not None:
         out["ends"] = {name: float(np.mean(end == i)) for i, name in enumerate(END_NAMES)}
-    if distance is not None:
+    if closest is not None:
         out["closest_mm"] = float(1e3 * closest.mean())
         out["last_mm"] = float(1e3 * last.mean())
     return out

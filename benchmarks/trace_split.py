@@ -125,17 +125,17 @@ def device_activity(trace_events, calls: float, wall_s: float | None) -> dict | 
             hi = max(hi, b)
     busy += hi - lo
 
-    def tally(sel):
+    def events_ms(sel):  # count and ms per call
         return {"events": len(sel) / calls, "ms": sum(float(e.get("dur", 0.0)) for e in sel) / 1e3 / calls}
 
     busy_ms = busy / 1e3 / calls
     copies = [e for e in evs if "memcpy" in e.get("name", "").lower()]
     return {"events": len(evs) / calls, "busy_ms": busy_ms,
             "idle_ms": None if wall_s is None else 1e3 * wall_s / calls - busy_ms,
-            "unattributed": tally([e for e in evs if "hlo_op" not in e.get("args", {})]),
-            "memcpy": tally(copies),
+            "unattributed": events_ms([e for e in evs if "hlo_op" not in e.get("args", {})]),
+            "memcpy": events_ms(copies),
             # by the event's name, which tells the direction (device to host, device to device)
-            "memcpy_by_name": {n: tally([e for e in copies if e.get("name") == n])
+            "memcpy_by_name": {n: events_ms([e for e in copies if e.get("name") == n])
                                for n in sorted({e.get("name", "") for e in copies})}}
 
 

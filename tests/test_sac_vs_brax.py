@@ -238,7 +238,7 @@ def test_zero_action_baseline_scores_a_policy_that_never_acts(monkeypatch, capsy
     env = ScriptedEnv(episode_steps=2, success_prob=0.5)
     args = svb._with_seed(svb._parser().parse_args(["--eval-envs", "64", "--hidden", "8"]), 7)
     got = svb.zero_action_baseline(env, 5, args)
-    u = np.asarray(jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(7), 64)).pipeline_state[:, 0])
+    u = np.asarray(jax.vmap(env.reset)(jax.random.split(svb._outcome_key(args), 64)).pipeline_state[:, 0])
     assert got["episodes"] == 64
     assert got["return_mean"] == pytest.approx(-2 * u.mean(), rel=1e-5)
     assert got["return_std"] == pytest.approx(2 * u.std(), rel=1e-4)
@@ -287,13 +287,14 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert got["ends"]["collision"] == pytest.approx((u >= 0.5).mean())
     assert sum(got["ends"].values()) == pytest.approx(1.0)
     assert got["closest_mm"] == pytest.approx(1e3 * u.mean(), rel=1e-5) == got["last_mm"]
-    # an episode longer than the limit is still running at its end; an env without the end
-    # metrics or a distance gives the return, length and |a| only
+    assert got["success"] == got["ends"]["success"]
+    # an episode longer than the limit is still running at its end; an env with a success flag
+    # but no failure cause or distance gives the return, length, |a| and success only
     cut = svb.episode_outcomes(env, 2, lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,)), (), key, 32)
     assert cut["ends"]["running"] == 1.0 and cut["length_mean"] == 2.0
     zero = lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
     plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, zero, (), key, 4)
-    assert set(plain) == {"episodes", "return_mean", "length_mean", "abs_action_mean"}
+    assert set(plain) == {"episodes", "return_mean", "return_std", "length_mean", "abs_action_mean", "success"}
     pooled = svb.pool_outcomes([got, cut])
     assert pooled["episodes"] == 64 and pooled["length_mean"] == 2.5
     assert pooled["ends"]["running"] == 0.5
@@ -324,7 +325,7 @@ def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monk
 
 
 def test_success_scale_reaches_the_env_of_both_sides_and_bad_values_are_refused(monkeypatch, capsys):
-    seen = []
+    seen, build = [], svb._env
 
     def env(name, success_scale):
         seen.append((name, success_scale))
@@ -343,5 +344,5 @@ def test_success_scale_reaches_the_env_of_both_sides_and_bad_values_are_refused(
     # the env itself: the success term scaled in its config, nothing else changed
     from mjxassembly.envs.installation_task import RewardConfig
 
-    built, _ = load("benchmarks/sac_vs_brax.py")._env("installation", 2.0)
+    built, _ = build("installation", 2.0)
     assert built.env.config.reward_config == RewardConfig(success_scale=2.0)
