@@ -609,6 +609,9 @@ def zero_action_baseline(env, episode_length: int, args) -> dict:
     return episode_outcomes(env, episode_length, zero, (), _outcome_key(args), args.eval_envs)
 
 
+ACTION_STATS = ("abs_action_by_entry", "action_by_entry", "saturated_by_entry")
+"""Per-entry action statistics of `episode_outcomes` (lists of ``action_size`` floats)."""
+
 END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout", "running")
 """How an episode of `episode_outcomes` ended: success, a failure cause of the installation env
 (`installation_task.FailureCause`, codes 1-5 in this order) or still running at the limit."""
@@ -623,8 +626,11 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
     of the compiled rollout, not a constant baked into it, so the compile cache serves runs
     that differ only in their parameters. Each episode runs until its first ``done`` or
     ``episode_length`` steps. Returns ``return_mean`` and ``return_std`` (population),
-    ``length_mean``, ``abs_action_mean`` (mean |a| over the episodes' steps:
-    how much the policy moves) and, on an env with a ``success`` metric, ``success`` (the
+    ``length_mean``, ``abs_action_mean`` (mean |a| over the episodes' steps and the action's
+    entries: how much the policy moves), per entry ``abs_action_by_entry`` (mean |a_i|),
+    ``action_by_entry`` (mean a_i: a sign held through the episodes) and
+    ``saturated_by_entry`` (fraction of steps with |a_i| > 0.95: an entry pinned at the
+    action bound), and, on an env with a ``success`` metric, ``success`` (the
     fraction of episodes whose end had the flag, as ours' evaluation counts it) and, with the
     installation env's ``failure_cause`` metric too, ``ends`` (the fraction of episodes ending
     each way, `END_NAMES`) and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
@@ -643,7 +649,7 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
         has_ends = has_success and "failure_cause" in state.metrics
 
         def step(carry, _):
-            state, alive, ret, length, action_sum, success, end, closest, last = carry
+            state, alive, ret, length, action_sums, success, end, closest, last = carry
             if distance is not None:
                 d = jax.vmap(distance)(state)
                 closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
@@ -652,7 +658,8 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
             nxt = vstep(state, action)
             ret = ret + alive * nxt.reward
             length = length + alive
-            action_sum = action_sum + alive * jnp.mean(jnp.abs(action), axis=-1)
+            per_step = jnp.stack([jnp.abs(action), action, (jnp.abs(action) > 0.95).astype(jnp.float32)])
+            action_sums = action_sums + alive[:, None] * per_step  # [3, episodes, A]
             ends_now = (alive > 0) & (nxt.done > 0)
             if has_success:
                 success = jnp.where(ends_now, nxt.metrics["success"] > 0, success)
@@ -660,19 +667,22 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
                 code = jnp.where(nxt.metrics["success"] > 0, 0, nxt.metrics["failure_cause"])
                 end = jnp.where(ends_now, code.astype(jnp.int32), end)
             alive = alive * (1.0 - (nxt.done > 0))
-            return nxt, alive, ret, length, action_sum, success, end, closest, last
+            return nxt, alive, ret, length, action_sums, success, end, closest, last
 
         running = jnp.full((episodes,), len(END_NAMES) - 1, jnp.int32)
-        init = (state, zeros + 1.0, zeros, zeros, zeros, zeros > 0, running, zeros + jnp.inf, zeros)
-        ret, length, action_sum, success, end, closest, last = scan_while_alive(
+        action_sums = jnp.zeros((3, episodes, env.action_size), jnp.float32)
+        init = (state, zeros + 1.0, zeros, zeros, action_sums, zeros > 0, running, zeros + jnp.inf, zeros)
+        ret, length, action_sums, success, end, closest, last = scan_while_alive(
             step, init, episode_length, lambda c: c[1])[2:]
-        return (ret, length, action_sum, success if has_success else None, end if has_ends else None,
+        return (ret, length, action_sums.sum(axis=1), success if has_success else None, end if has_ends else None,
                 *((closest, last) if distance is not None else (None, None)))
 
-    ret, length, action_sum, success, end, closest, last = jax.device_get(rollout(params, key))
+    ret, length, action_sums, success, end, closest, last = jax.device_get(rollout(params, key))
+    by_entry = action_sums / max(length.sum(), 1.0)  # [3, A]: |a_i|, a_i, saturated
     out = {"episodes": episodes, "return_mean": float(ret.mean()), "return_std": float(ret.std()),
            "length_mean": float(length.mean()),
-           "abs_action_mean": float(action_sum.sum() / max(length.sum(), 1.0))}
+           "abs_action_mean": float(by_entry[0].mean()),
+           **{name: [float(v) for v in row] for name, row in zip(ACTION_STATS, by_entry)}}
     if success is not None:
         out["success"] = float(success.mean())
     if end is not None:
@@ -690,6 +700,8 @@ def pool_outcomes(outcomes: list) -> dict:
     for k in outcomes[0]:
         if k == "ends":
             out[k] = {name: float(np.mean([o[k][name] for o in outcomes])) for name in outcomes[0][k]}
+        elif k in ACTION_STATS:
+            out[k] = [float(v) for v in np.mean([o[k] for o in outcomes], axis=0)]
         elif k != "episodes":
             out[k] = float(np.mean([o[k] for o in outcomes]))
     return out
@@ -700,8 +712,13 @@ def describe_outcomes(o: dict) -> str:
     ends = ", ".join(f"{name} {v:.2f}" for name, v in o.get("ends", {}).items() if v > 0)
     where = (f"; closest {o['closest_mm']:.1f} mm, last {o['last_mm']:.1f} mm"
              if "closest_mm" in o else "")
+    entries = ""
+    if "abs_action_by_entry" in o:
+        entries = (" (by entry " + " ".join(f"{v:.2f}" for v in o["abs_action_by_entry"])
+                   + "; signed " + " ".join(f"{v:+.2f}" for v in o["action_by_entry"])
+                   + "; at the bound " + " ".join(f"{v:.2f}" for v in o["saturated_by_entry"]) + ")")
     return (f"{o['episodes']} episodes: return {o['return_mean']:.1f}, length {o['length_mean']:.1f}, "
-            f"mean |a| {o['abs_action_mean']:.2f}" + (f"; ends {ends}" if ends else "") + where)
+            f"mean |a| {o['abs_action_mean']:.2f}{entries}" + (f"; ends {ends}" if ends else "") + where)
 
 
 def _outcome_key(args):

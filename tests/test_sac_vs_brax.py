@@ -283,6 +283,8 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert got["episodes"] == 32 and got["length_mean"] == 3.0  # the first done ends an episode
     assert got["return_mean"] == pytest.approx(-3 * np.abs(0.25 - u).mean(), rel=1e-5)
     assert got["abs_action_mean"] == pytest.approx(0.25)
+    assert got["abs_action_by_entry"] == got["action_by_entry"] == [pytest.approx(0.25)]
+    assert got["saturated_by_entry"] == [0.0]
     assert got["ends"]["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["ends"]["success"] < 1
     assert got["ends"]["collision"] == pytest.approx((u >= 0.5).mean())
     assert sum(got["ends"].values()) == pytest.approx(1.0)
@@ -290,14 +292,18 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert got["success"] == got["ends"]["success"]
     # an episode longer than the limit is still running at its end; an env with a success flag
     # but no failure cause or distance gives the return, length, |a| and success only
-    cut = svb.episode_outcomes(env, 2, lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,)), (), key, 32)
+    # (and an action at the bound counts as saturated, its sign kept)
+    cut = svb.episode_outcomes(env, 2, lambda p, s: jnp.full(s.obs.shape[:-1] + (1,), -1.0), (), key, 32)
     assert cut["ends"]["running"] == 1.0 and cut["length_mean"] == 2.0
+    assert cut["action_by_entry"] == [-1.0] and cut["saturated_by_entry"] == [1.0]
     zero = lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
     plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, zero, (), key, 4)
-    assert set(plain) == {"episodes", "return_mean", "return_std", "length_mean", "abs_action_mean", "success"}
+    assert set(plain) == {"episodes", "return_mean", "return_std", "length_mean", "abs_action_mean",
+                          "success", *svb.ACTION_STATS}
     pooled = svb.pool_outcomes([got, cut])
     assert pooled["episodes"] == 64 and pooled["length_mean"] == 2.5
     assert pooled["ends"]["running"] == 0.5
+    assert pooled["abs_action_by_entry"] == [pytest.approx(0.625)] and pooled["saturated_by_entry"] == [0.5]
     assert "ends success" in svb.describe_outcomes(got) and "closest" in svb.describe_outcomes(got)
 
 
