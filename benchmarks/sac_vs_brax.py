@@ -609,7 +609,7 @@ def zero_action_baseline(env, episode_length: int, args) -> dict:
     return episode_outcomes(env, episode_length, zero, (), _outcome_key(args), args.eval_envs)
 
 
-ACTION_STATS = ("abs_action_by_entry", "action_by_entry", "saturated_by_entry")
+ACTION_STATS = ("abs_action_by_entry", "action_by_entry", "saturated_by_entry", "change_by_entry")
 """Per-entry action statistics of `episode_outcomes` (lists of ``action_size`` floats)."""
 
 END_NAMES = ("success", "diverged", "collision", "cup_crash", "no_ik", "timeout", "running")
@@ -630,7 +630,10 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
     entries: how much the policy moves), per entry ``abs_action_by_entry`` (mean |a_i|),
     ``action_by_entry`` (mean a_i: a sign held through the episodes) and
     ``saturated_by_entry`` (fraction of steps with |a_i| > 0.95: an entry pinned at the
-    action bound), and, on an env with a ``success`` metric, ``success`` (the
+    action bound) and ``change_by_entry`` (mean |a_i(t) - a_i(t-1)| over an episode's steps
+    after its first: how much the action jumps from one step to the next, large for a
+    policy that dithers where ``action_by_entry`` is small against ``abs_action_by_entry``),
+    and, on an env with a ``success`` metric, ``success`` (the
     fraction of episodes whose end had the flag, as ours' evaluation counts it) and, with the
     installation env's ``failure_cause`` metric too, ``ends`` (the fraction of episodes ending
     each way, `END_NAMES`) and, where it has ``connector_distance``, ``closest_mm`` and ``last_mm`` (the mean over
@@ -649,7 +652,7 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
         has_ends = has_success and "failure_cause" in state.metrics
 
         def step(carry, _):
-            state, alive, ret, length, action_sums, success, end, closest, last = carry
+            state, alive, ret, length, action_sums, previous, success, end, closest, last = carry
             if distance is not None:
                 d = jax.vmap(distance)(state)
                 closest = jnp.where(alive > 0, jnp.minimum(closest, d), closest)
@@ -657,9 +660,11 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
             action = act(params, state)
             nxt = vstep(state, action)
             ret = ret + alive * nxt.reward
+            change = jnp.where((length > 0)[:, None], jnp.abs(action - previous), 0.0)
             length = length + alive
-            per_step = jnp.stack([jnp.abs(action), action, (jnp.abs(action) > 0.95).astype(jnp.float32)])
-            action_sums = action_sums + alive[:, None] * per_step  # [3, episodes, A]
+            per_step = jnp.stack([jnp.abs(action), action, (jnp.abs(action) > 0.95).astype(jnp.float32),
+                                  change])
+            action_sums = action_sums + alive[:, None] * per_step  # [4, episodes, A]
             ends_now = (alive > 0) & (nxt.done > 0)
             if has_success:
                 success = jnp.where(ends_now, nxt.metrics["success"] > 0, success)
@@ -667,18 +672,19 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
                 code = jnp.where(nxt.metrics["success"] > 0, 0, nxt.metrics["failure_cause"])
                 end = jnp.where(ends_now, code.astype(jnp.int32), end)
             alive = alive * (1.0 - (nxt.done > 0))
-            return nxt, alive, ret, length, action_sums, success, end, closest, last
+            return nxt, alive, ret, length, action_sums, action, success, end, closest, last
 
         running = jnp.full((episodes,), len(END_NAMES) - 1, jnp.int32)
-        action_sums = jnp.zeros((3, episodes, env.action_size), jnp.float32)
-        init = (state, zeros + 1.0, zeros, zeros, action_sums, zeros > 0, running, zeros + jnp.inf, zeros)
-        ret, length, action_sums, success, end, closest, last = scan_while_alive(
+        action_sums = jnp.zeros((len(ACTION_STATS), episodes, env.action_size), jnp.float32)
+        init = (state, zeros + 1.0, zeros, zeros, action_sums, action_sums[0], zeros > 0, running, zeros + jnp.inf, zeros)
+        ret, length, action_sums, _, success, end, closest, last = scan_while_alive(
             step, init, episode_length, lambda c: c[1])[2:]
         return (ret, length, action_sums.sum(axis=1), success if has_success else None, end if has_ends else None,
                 *((closest, last) if distance is not None else (None, None)))
 
     ret, length, action_sums, success, end, closest, last = jax.device_get(rollout(params, key))
-    by_entry = action_sums / max(length.sum(), 1.0)  # [3, A]: |a_i|, a_i, saturated
+    steps = max(length.sum(), 1.0)  # the change counts every episode's steps but its first
+    by_entry = action_sums / np.array([steps, steps, steps, max(steps - episodes, 1.0)])[:, None]
     out = {"episodes": episodes, "return_mean": float(ret.mean()), "return_std": float(ret.std()),
            "length_mean": float(length.mean()),
            "abs_action_mean": float(by_entry[0].mean()),
@@ -716,7 +722,8 @@ def describe_outcomes(o: dict) -> str:
     if "abs_action_by_entry" in o:
         entries = (" (by entry " + " ".join(f"{v:.2f}" for v in o["abs_action_by_entry"])
                    + "; signed " + " ".join(f"{v:+.2f}" for v in o["action_by_entry"])
-                   + "; at the bound " + " ".join(f"{v:.2f}" for v in o["saturated_by_entry"]) + ")")
+                   + "; at the bound " + " ".join(f"{v:.2f}" for v in o["saturated_by_entry"])
+                   + "; step to step " + " ".join(f"{v:.2f}" for v in o["change_by_entry"]) + ")")
     return (f"{o['episodes']} episodes: return {o['return_mean']:.1f}, length {o['length_mean']:.1f}, "
             f"mean |a| {o['abs_action_mean']:.2f}{entries}" + (f"; ends {ends}" if ends else "") + where)
 

@@ -284,7 +284,7 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert got["return_mean"] == pytest.approx(-3 * np.abs(0.25 - u).mean(), rel=1e-5)
     assert got["abs_action_mean"] == pytest.approx(0.25)
     assert got["abs_action_by_entry"] == got["action_by_entry"] == [pytest.approx(0.25)]
-    assert got["saturated_by_entry"] == [0.0]
+    assert got["saturated_by_entry"] == got["change_by_entry"] == [0.0]  # a constant action
     assert got["ends"]["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["ends"]["success"] < 1
     assert got["ends"]["collision"] == pytest.approx((u >= 0.5).mean())
     assert sum(got["ends"].values()) == pytest.approx(1.0)
@@ -296,6 +296,11 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     cut = svb.episode_outcomes(env, 2, lambda p, s: jnp.full(s.obs.shape[:-1] + (1,), -1.0), (), key, 32)
     assert cut["ends"]["running"] == 1.0 and cut["length_mean"] == 2.0
     assert cut["action_by_entry"] == [-1.0] and cut["saturated_by_entry"] == [1.0]
+    # a policy that flips its sign every step jumps by 2 between steps, never at an episode's first
+    flip = lambda p, s: jnp.where(s.pipeline_state[:, 1:2] % 2 == 0, 0.5, -0.5)  # noqa: E731
+    dither = svb.episode_outcomes(env, 10, flip, (), key, 32)
+    assert dither["change_by_entry"] == [pytest.approx(1.0)]  # 3 steps: +0.5, -0.5, +0.5
+    assert dither["action_by_entry"] == [pytest.approx(0.5 / 3)] and dither["abs_action_by_entry"] == [0.5]
     zero = lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
     plain = svb.episode_outcomes(ScriptedEnv(episode_steps=2), 5, zero, (), key, 4)
     assert set(plain) == {"episodes", "return_mean", "return_std", "length_mean", "abs_action_mean",
