@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import gzip
 import json
@@ -133,6 +134,12 @@ class FirstStage(Env):
     def connector_distance(self, state):
         """[] m: UR5e-1's tool to the nearest connector (`InstallationEnv.connector_distance`)."""
         return self.env.connector_distance(state)
+
+    def with_connector_order(self, order: str) -> "FirstStage":
+        """The same stage with the connector rows of every observation in ``order``
+        (`InstallationConfig.connector_order`), everything else as it is."""
+        config = dataclasses.replace(self.env.config, connector_order=order)
+        return FirstStage(type(self.env)(config), self.vector)
 
 
 def _env(name: str, success_scale: float = 1.0):
@@ -233,8 +240,7 @@ def run_ours(env, episode_length, args) -> dict:
     if args.outcomes:
         actor_apply = get_trainer(env, config).networks.actor_apply
         act = lambda p, s: jnp.tanh(actor_apply(p, s.obs)[0])  # noqa: E731  (deterministic)
-        run["outcomes"] = episode_outcomes(env, episode_length, act, params, _outcome_key(args),
-                                           args.eval_envs)
+        run.update(final_policy_outcomes(env, episode_length, act, params, args))
     return run
 
 
@@ -317,13 +323,12 @@ def run_brax(env, episode_length, args) -> dict:
     }
     if args.outcomes:
         act = lambda p, s: make_policy(p, deterministic=True)(s.obs, jax.random.PRNGKey(0))[0]  # noqa: E731
-        run["outcomes"] = episode_outcomes(env, episode_length, act, params, _outcome_key(args),
-                                           args.eval_envs)
+        run.update(final_policy_outcomes(env, episode_length, act, params, args))
     return run
 
 
 SIDE_FREE = ("only", "repeats", "seed", "out", "trace", "merge", "compile_cache",
-             "zero_action_baseline", "outcomes")
+             "zero_action_baseline", "outcomes", "outcomes_fixed_order")
 """Settings that may differ between result files `merge` pools (where, how often and with
 which seeds they ran; each run keeps its own seed)."""
 
@@ -368,10 +373,11 @@ def summarize(results: dict, runs: dict) -> dict:
                                                    if r.get("success_curve")]
             print(f"{'':6} eval success vs env steps (last run): "
                   + " ".join(f"{st}:{v:.2f}" for st, v in success))
-        outcomes = [r["outcomes"] for r in runs[side] if "outcomes" in r]
-        if outcomes:
-            results[side]["outcomes"] = pooled = pool_outcomes(outcomes)
-            print(f"{'':6} final policies ({len(outcomes)} runs), " + describe_outcomes(pooled))
+        for play, name in OUTCOME_PLAYS.items():
+            outcomes = [r[play] for r in runs[side] if play in r]
+            if outcomes:
+                results[side][play] = pooled = pool_outcomes(outcomes)
+                print(f"{'':6} {name} ({len(outcomes)} runs), " + describe_outcomes(pooled))
         if len(runs[side]) > 1:
             results[side]["learning"] = learning = learning_summary(runs[side])
             print(f"{'':6} over {learning['runs']} runs: final eval return "
@@ -533,6 +539,10 @@ def _parser() -> argparse.ArgumentParser:
                         "episodes (the same for both sides and the zero-action policy) and report "
                         "how they end (success, collision, cup crash, no IK, timeout), how close "
                         "the tool comes to a connector and how much the policy moves")
+    p.add_argument("--outcomes-fixed-order", action="store_true",
+                   help="with --outcomes on the installation env: also play each final policy on "
+                        "the same episodes with the connector rows in a fixed order (the env "
+                        "shuffles them every step): how much of its motion the redraw causes")
     p.add_argument("--trace", metavar="DIR",
                    help="profile each side's (first) run into DIR/<side> and report kernel "
                         "launches and kernel time per 1k env steps by HLO module, ours also by "
@@ -554,6 +564,8 @@ def main(argv=None):
         return results
     if args.success_scale != 1.0 and args.env != "installation":
         p.error("--success-scale is the installation env's (its reward's success term)")
+    if args.outcomes_fixed_order and not (args.outcomes and args.env == "installation"):
+        p.error("--outcomes-fixed-order goes with --outcomes on the installation env")
     if not args.success_scale > 0:
         p.error(f"--success-scale must be positive, got {args.success_scale}")
     env, episode_length = _env(args.env, args.success_scale)
@@ -596,6 +608,25 @@ def main(argv=None):
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)
     return results
+
+
+OUTCOME_PLAYS = {"outcomes": "final policies", "outcomes_fixed_order": "the same, connector rows in a fixed order"}
+"""The `final_policy_outcomes` keys of a run, and how the summary names them."""
+
+
+def final_policy_outcomes(env, episode_length: int, act, params, args) -> dict:
+    """``{"outcomes": episode_outcomes(...)}`` of a run's final deterministic policy on the
+    outcome episodes (`_outcome_key`); with ``--outcomes-fixed-order`` also
+    ``"outcomes_fixed_order"``: the same policy on the same episodes with the connector rows of
+    every observation in the scene's fixed order instead of a fresh shuffle each step (the
+    env's default, which the policy trained with), which says how much of the policy's
+    step-to-step change comes from the redrawn order."""
+    key = _outcome_key(args)
+    out = {"outcomes": episode_outcomes(env, episode_length, act, params, key, args.eval_envs)}
+    if args.outcomes_fixed_order:
+        out["outcomes_fixed_order"] = episode_outcomes(
+            env.with_connector_order("fixed"), episode_length, act, params, key, args.eval_envs)
+    return out
 
 
 def zero_action_baseline(env, episode_length: int, args) -> dict:

@@ -1,6 +1,7 @@
 """benchmarks/sac_vs_brax.py --merge: result files of one-side calls pooled into one comparison
 (no training here; the runs are written by hand), and its zero-action baseline."""
 
+import dataclasses
 import json
 import math
 
@@ -150,7 +151,7 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
     args = argparse.Namespace(
         steps=256, num_envs=4, grad_updates=1, batch_size=16, hidden=[8, 8], lr=1e-3,
         discount=0.99, tau=0.005, buffer_size=1024, learning_starts=32, obs_dtype="float32",
-        num_evals=2, eval_envs=4, seed=0, outcomes=True,
+        num_evals=2, eval_envs=4, seed=0, outcomes=True, outcomes_fixed_order=False,
         **{name: getattr(SACConfig(), name) for name in svb.OUR_OPTIONS})  # ours: the defaults
 
     class KeepsMetrics(ScriptedEnv):  # as the installation env: the metrics' keys stay those
@@ -198,6 +199,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
                 got["outcomes"] = {"episodes": 4, "return_mean": returns[args.seed], "length_mean": 10.0,
                                    "abs_action_mean": 0.1,
                                    "ends": {"success": success[1], "timeout": 1.0 - success[1]}}
+                got["outcomes_fixed_order"] = {**got["outcomes"], "return_mean": returns[args.seed] - 1.0}
             return got
         return run
 
@@ -221,6 +223,8 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     assert result["ours"]["outcomes"]["return_mean"] == 3.0 and "outcomes" not in result["brax"]
     printed = capsys.readouterr().out
     assert "final policies (3 runs), 12 episodes: return 3.0, length 10.0, mean |a| 0.10; ends success 0.33" in printed
+    assert "the same, connector rows in a fixed order (3 runs), 12 episodes: return 2.0" in printed
+    assert result["ours"]["outcomes_fixed_order"]["return_mean"] == 2.0
     assert "runs with a successful eval episode 2, runs that learned 2" in printed
     assert "ours 2 of 3, brax 0 of 3, Fisher's exact test two-sided p = 0.40" in printed
 
@@ -312,6 +316,23 @@ def test_episode_outcomes_tell_how_episodes_end_and_how_close_they_come():
     assert "ends success" in svb.describe_outcomes(got) and "closest" in svb.describe_outcomes(got)
 
 
+def test_final_policy_outcomes_also_play_the_fixed_order_env_when_asked():
+    class Reordered(_EndingEnv):  # stands in for the installation stage's with_connector_order
+        def with_connector_order(self, order):
+            assert order == "fixed"
+            return _EndingEnv(episode_steps=2, success_prob=0.0)
+
+    env = Reordered(episode_steps=3, success_prob=1.0)
+    act = lambda p, s: jnp.zeros(s.obs.shape[:-1] + (1,))  # noqa: E731
+    args = svb._with_seed(svb._parser().parse_args(["--eval-envs", "4", "--outcomes"]), 5)
+    assert set(svb.final_policy_outcomes(env, 10, act, (), args)) == {"outcomes"}
+    args.outcomes_fixed_order = True
+    got = svb.final_policy_outcomes(env, 10, act, (), args)
+    assert got["outcomes"]["ends"]["success"] == 1.0 and got["outcomes"]["length_mean"] == 3.0
+    assert got["outcomes_fixed_order"]["ends"]["collision"] == 1.0  # the other env's episodes
+    assert got["outcomes_fixed_order"]["length_mean"] == 2.0
+
+
 def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monkeypatch):
     """``--trace``: ours' op table and chunk HLO are written as soon as its traced run ends, and
     its report is in the partial ``--out`` file, so a job cut off during Brax's run (as on the
@@ -357,3 +378,13 @@ def test_success_scale_reaches_the_env_of_both_sides_and_bad_values_are_refused(
 
     built, _ = build("installation", 2.0)
     assert built.env.config.reward_config == RewardConfig(success_scale=2.0)
+    # --outcomes-fixed-order's env: the same stage, only the connector rows' order changed
+    fixed = built.with_connector_order("fixed")
+    assert fixed.env.config == dataclasses.replace(built.env.config, connector_order="fixed")
+    assert built.env.config.connector_order == "shuffle" and fixed.vector is built.vector
+    for bad in (["--env", "installation", "--outcomes-fixed-order"],
+                ["--env", "pendulum", "--outcomes", "--outcomes-fixed-order"]):
+        with pytest.raises(SystemExit) as e:
+            svb.main(bad)
+        assert e.value.code == 2
+    assert "--outcomes-fixed-order goes with --outcomes on the installation env" in capsys.readouterr().err
