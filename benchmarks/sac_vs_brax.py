@@ -610,7 +610,8 @@ def main(argv=None):
     return results
 
 
-OUTCOME_PLAYS = {"outcomes": "final policies", "outcomes_fixed_order": "the same, connector rows in a fixed order"}
+OUTCOME_PLAYS = {"outcomes": "final policies",
+                 "outcomes_fixed_order": "the same, connector rows in a fixed order"}
 """The `final_policy_outcomes` keys of a run, and how the summary names them."""
 
 
@@ -707,10 +708,12 @@ def episode_outcomes(env, episode_length: int, act, params, key, episodes: int) 
 
         running = jnp.full((episodes,), len(END_NAMES) - 1, jnp.int32)
         action_sums = jnp.zeros((len(ACTION_STATS), episodes, env.action_size), jnp.float32)
-        init = (state, zeros + 1.0, zeros, zeros, action_sums, action_sums[0], zeros > 0, running, zeros + jnp.inf, zeros)
+        init = (state, zeros + 1.0, zeros, zeros, action_sums, action_sums[0], zeros > 0, running,
+                zeros + jnp.inf, zeros)
         ret, length, action_sums, _, success, end, closest, last = scan_while_alive(
             step, init, episode_length, lambda c: c[1])[2:]
-        return (ret, length, action_sums.sum(axis=1), success if has_success else None, end if has_ends else None,
+        return (ret, length, action_sums.sum(axis=1), success if has_success else None,
+                end if has_ends else None,
                 *((closest, last) if distance is not None else (None, None)))
 
     ret, length, action_sums, success, end, closest, last = jax.device_get(rollout(params, key))
