@@ -83,6 +83,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env
 
+from mjxassembly.envs.installation import CONNECTOR_ORDERS
 from mjxassembly.runs import add_compile_cache_argument
 from mjxassembly.sac import SACConfig, train
 from mjxassembly.sac.train import CHOICE_FIELDS, EPOCH_SCOPES, get_trainer, scan_while_alive
@@ -142,9 +143,10 @@ class FirstStage(Env):
         return FirstStage(type(self.env)(config), self.vector)
 
 
-def _env(name: str, success_scale: float = 1.0):
-    """``(env, episode length)`` of ``--env``; ``success_scale``: the installation env's
-    `RewardConfig.success_scale` (1: the thesis's R3)."""
+def _env(name: str, success_scale: float = 1.0, connector_order: str = "shuffle"):
+    """``(env, episode length)`` of ``--env``; ``success_scale`` and ``connector_order``: the
+    installation env's `RewardConfig.success_scale` (1: the thesis's R3) and
+    `InstallationConfig.connector_order` ("shuffle": the thesis's)."""
     if name == "pendulum":
         from mjxassembly.envs.pendulum import PendulumConfig, PendulumEnv
 
@@ -154,7 +156,8 @@ def _env(name: str, success_scale: float = 1.0):
     from mjxassembly.envs.installation import InstallationConfig, InstallationEnv
     from mjxassembly.envs.installation_task import RewardConfig
 
-    env = InstallationEnv(InstallationConfig(reward_config=RewardConfig(success_scale=success_scale)))
+    env = InstallationEnv(InstallationConfig(reward_config=RewardConfig(success_scale=success_scale),
+                                             connector_order=connector_order))
     tables = curriculum.compile_tables(curriculum.load("task1"), curriculum.CurriculumConfig())
     return FirstStage(env, tables.vectors[0, 0]), env.config.max_steps
 
@@ -534,6 +537,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="installation env: factor on its reward's success term, the same for both "
                         "sides (RewardConfig.success_scale; 1: the thesis's R3, where succeeding is "
                         "worth about 14%% more than standing still on stage 1)")
+    p.add_argument("--connector-order", choices=CONNECTOR_ORDERS, default="shuffle",
+                   help="installation env: order of the connector rows in every observation, the "
+                        "same for both sides (InstallationConfig.connector_order; shuffle: a fresh "
+                        "permutation every step, the thesis's; sorted: nearest first)")
     p.add_argument("--outcomes", action="store_true",
                    help="after each run, play its final deterministic policy on --eval-envs fresh "
                         "episodes (the same for both sides and the zero-action policy) and report "
@@ -566,9 +573,13 @@ def main(argv=None):
         p.error("--success-scale is the installation env's (its reward's success term)")
     if args.outcomes_fixed_order and not (args.outcomes and args.env == "installation"):
         p.error("--outcomes-fixed-order goes with --outcomes on the installation env")
+    if args.outcomes_fixed_order and args.connector_order == "fixed":
+        p.error("--outcomes-fixed-order: the runs already train with --connector-order fixed")
     if not args.success_scale > 0:
         p.error(f"--success-scale must be positive, got {args.success_scale}")
-    env, episode_length = _env(args.env, args.success_scale)
+    if args.connector_order != "shuffle" and args.env != "installation":
+        p.error("--connector-order is the installation env's (its observation's connector rows)")
+    env, episode_length = _env(args.env, args.success_scale, args.connector_order)
     results = {
         "benchmark": "sac_vs_brax",
         "env": args.env,

@@ -203,7 +203,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
             return got
         return run
 
-    monkeypatch.setattr(svb, "_env", lambda name, success_scale: (None, 100))
+    monkeypatch.setattr(svb, "_env", lambda name, success_scale, connector_order: (None, 100))
     monkeypatch.setattr(svb, "run_ours", fake("ours", [1.0, 3.0, 5.0], [(0, 0), (0.5, 0), (0, 1)]))
     # Brax's seed 0: its untrained policy's evaluation at env step 0 succeeds, which is not learning
     monkeypatch.setattr(svb, "run_brax", fake("brax", [0.0, 0.0, 6.0], [(0, 0, 1.0), (0, 0), (0, 0.25)]))
@@ -356,28 +356,35 @@ def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monk
     assert set(report["chunk_scopes"][module]) == set(table["scopes"])
 
 
-def test_success_scale_reaches_the_env_of_both_sides_and_bad_values_are_refused(monkeypatch, capsys):
+def test_success_scale_and_connector_order_reach_the_env_of_both_sides_and_bad_values_are_refused(monkeypatch, capsys):
     seen, build = [], svb._env
 
-    def env(name, success_scale):
-        seen.append((name, success_scale))
+    def env(name, success_scale, connector_order):
+        seen.append((name, success_scale, connector_order))
         raise SystemExit(0)  # nothing to train here
 
     monkeypatch.setattr(svb, "_env", env)
-    with pytest.raises(SystemExit):
-        svb.main(["--env", "installation", "--success-scale", "2"])
-    assert seen == [("installation", 2.0)]
-    for bad in (["--env", "pendulum", "--success-scale", "2"], ["--env", "installation", "--success-scale", "0"]):
+    for argv in (["--env", "installation", "--success-scale", "2"],
+                 ["--env", "installation", "--connector-order", "sorted"]):
+        with pytest.raises(SystemExit):
+            svb.main(argv)
+    assert seen == [("installation", 2.0, "shuffle"), ("installation", 1.0, "sorted")]
+    for bad in (["--env", "pendulum", "--success-scale", "2"], ["--env", "installation", "--success-scale", "0"],
+                ["--env", "pendulum", "--connector-order", "sorted"],
+                ["--env", "installation", "--connector-order", "fixed", "--outcomes", "--outcomes-fixed-order"]):
         with pytest.raises(SystemExit) as e:
             svb.main(bad)
         assert e.value.code == 2
     err = capsys.readouterr().err
     assert "--success-scale is the installation env's" in err and "must be positive, got 0.0" in err
+    assert "--connector-order is the installation env's" in err
+    assert "already train with --connector-order fixed" in err
     # the env itself: the success term scaled in its config, nothing else changed
     from mjxassembly.envs.installation_task import RewardConfig
 
     built, _ = build("installation", 2.0)
     assert built.env.config.reward_config == RewardConfig(success_scale=2.0)
+    assert build("installation", 1.0, "sorted")[0].env.config.connector_order == "sorted"
     # --outcomes-fixed-order's env: the same stage, only the connector rows' order changed
     fixed = built.with_connector_order("fixed")
     assert fixed.env.config == dataclasses.replace(built.env.config, connector_order="fixed")
