@@ -47,8 +47,13 @@ policy) and Fisher's exact test of the two sides' learned counts. ``--zero-actio
 adds what a policy that never acts scores on fresh episodes, the level of nothing learned.
 ``--outcomes`` plays each run's final deterministic policy (and, with the baseline, the
 zero-action one) on the same fresh episodes and reports how they end (success, collision, cup
-crash, no IK, timeout), how close the tool comes to a connector and how much the policy moves:
-what a return below standing still is made of.
+crash, no IK, timeout), how close the tool comes to a connector and how much the policy moves
+(per action entry: |a_i|, a_i, the share at the bound and the step-to-step change): what a
+return below standing still is made of. ``--outcomes-fixed-order`` plays the same policies on
+the same episodes with the connector rows in one fixed order (the env redraws them every
+step): how much of a policy's motion follows the redraw rather than the state.
+``--success-scale`` and ``--connector-order`` change the installation env for both sides (its
+reward's success term; its observation's connector-row order).
 
 Where both sides do not fit one process's time (the installation env on an H200: about
 130 s of wall for ours, 32 s of it the trainer's compile, and 210 s for Brax per run), run
