@@ -141,10 +141,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--bootstrap-truncation", choices=("on", "off"),
                    help="bootstrap through time-limit ends (installation: off, the 100-step "
                         "limit is terminal as in the thesis; pendulum: on)")
-    p.add_argument("--connector-order", choices=("shuffle", "sorted", "fixed"), default="shuffle",
-                   help="order of the 29 connector rows of every observation: 'shuffle' = a "
-                        "new random order every step (thesis Sec. 3.4.5), 'sorted' = nearest "
-                        "first, 'fixed' = the scene's (see InstallationConfig.connector_order)")
+    runs.add_connector_order_argument(p)
     p.add_argument("--observation", choices=("task", "thesis"), default="task",
                    help="observation encoding: 'thesis' = Eq. 3-5 as printed; 'task' (default) "
                         "= tanh-scaled relative positions, orientations against the suction "

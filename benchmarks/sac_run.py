@@ -49,12 +49,10 @@ def add_training_arguments(parser) -> None:
     parser.add_argument("--shaping-target", choices=("best", "nearest"), default="best",
                         help="connector of the reward's shaping terms: 'nearest' = Eq. 3-9 "
                              "as printed (see InstallationConfig.shaping_target)")
-    parser.add_argument("--connector-order", choices=("shuffle", "sorted", "fixed"),
-                        default="shuffle",
-                        help="order of the observed connector rows: 'shuffle' = the thesis's "
-                             "(see InstallationConfig.connector_order)")
+    from mjxassembly.runs import add_compile_cache_argument, add_connector_order_argument
     from mjxassembly.sac.presets import NETWORKS
 
+    add_connector_order_argument(parser)
     parser.add_argument("--network", choices=NETWORKS, default="mlp",
                         help="'mlp' = the thesis's networks on the flat observation; 'set' = "
                              "the connector rows through an order-invariant encoder first "
@@ -63,8 +61,6 @@ def add_training_arguments(parser) -> None:
                         help="share of the envs whose random-phase actions are the env's noisy "
                              "straight approach (SACConfig.scripted_fraction; 0 = uniform, the "
                              "thesis)")
-    from mjxassembly.runs import add_compile_cache_argument
-
     add_compile_cache_argument(parser)
 
 

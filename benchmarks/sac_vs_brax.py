@@ -88,8 +88,7 @@ import jax.numpy as jnp
 import numpy as np
 from brax.envs.base import Env
 
-from mjxassembly.envs.installation import CONNECTOR_ORDERS
-from mjxassembly.runs import add_compile_cache_argument
+from mjxassembly.runs import add_compile_cache_argument, add_connector_order_argument
 from mjxassembly.sac import SACConfig, train
 from mjxassembly.sac.train import CHOICE_FIELDS, EPOCH_SCOPES, get_trainer, scan_while_alive
 
@@ -542,10 +541,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="installation env: factor on its reward's success term, the same for both "
                         "sides (RewardConfig.success_scale; 1: the thesis's R3, where succeeding is "
                         "worth about 14%% more than standing still on stage 1)")
-    p.add_argument("--connector-order", choices=CONNECTOR_ORDERS, default="shuffle",
-                   help="installation env: order of the connector rows in every observation, the "
-                        "same for both sides (InstallationConfig.connector_order; shuffle: a fresh "
-                        "permutation every step, the thesis's; sorted: nearest first)")
+    add_connector_order_argument(p, "installation env, the same for both sides")
     p.add_argument("--outcomes", action="store_true",
                    help="after each run, play its final deterministic policy on --eval-envs fresh "
                         "episodes (the same for both sides and the zero-action policy) and report "

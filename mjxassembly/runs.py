@@ -99,6 +99,18 @@ def add_ur1_setback_argument(parser, note: str = "") -> None:
              + (f"; {note}" if note else ""))
 
 
+def add_connector_order_argument(parser, note: str = "") -> None:
+    """Add ``--connector-order shuffle|sorted|fixed`` (`InstallationConfig.connector_order`,
+    default ``shuffle`` = the thesis's) to an ``argparse`` parser; ``note`` ends its help."""
+    from mjxassembly.envs.installation import CONNECTOR_ORDERS
+
+    parser.add_argument(
+        "--connector-order", choices=CONNECTOR_ORDERS, default="shuffle",
+        help="order of the 29 connector rows of every observation: 'shuffle' = a new random "
+             "order every step (thesis Sec. 3.4.5), 'sorted' = nearest first, 'fixed' = the "
+             "scene's (see InstallationConfig.connector_order)" + (f"; {note}" if note else ""))
+
+
 def non_negative(text: str) -> float:
     """``argparse`` type of a finite float >= 0 (a penalty weight, a speed cap)."""
     import argparse

@@ -552,8 +552,9 @@ def reward_r2(min_distance, axis_angle, screw_distance, success, failure, steps_
 
     ``R2 = Failure (-ep_max + r_t ep_remain) + Success (2 ep_max (1 - normalize(D_cs))) + r_t``
     (the success term times ``cfg.success_scale``, 1 as printed) with ``ep_max = max_steps``
-    (100) and ``ep_remain = steps_remaining`` (steps left after this one): a failure costs ``ep_max`` but is paid the current r_t for every step it will not
-    take, so failing near a connector is still worth more than failing far away. The steps not
+    (100) and ``ep_remain = steps_remaining`` (steps left after this one): a failure costs
+    ``ep_max`` but is paid the current r_t for every step it will not take, so failing near a
+    connector is still worth more than failing far away. The steps not
     taken are discounted by ``cfg.failure_discount`` gamma (``ep_remain`` becomes
     ``sum_{k=1..ep_remain} gamma^k = gamma (1 - gamma^ep_remain) / (1 - gamma)``; gamma = 1 is
     the printed formula), see :class:`RewardConfig`. Range: ``[-ep_max, (2 + r_t) ep_max]``,
