@@ -212,7 +212,8 @@ def training_rate(chunks, learning_starts: int, num_envs: int) -> float:
     return steps / seconds if seconds > 0 else float("nan")
 
 
-def run_ours(env, episode_length, args) -> dict:
+def run_ours(env, episode_length, args, window=None) -> dict:
+    """One run of ours; ``window`` (a `trace_split.TraceWindow`) hears every progress report."""
     config = _our_config(env, episode_length, args)
     curve, success, clock, chunks = [], [], [], []
 
@@ -225,6 +226,8 @@ def run_ours(env, episode_length, args) -> dict:
             curve.append((int(step), metrics["eval/episode_reward"]))
         if "eval/success_rate" in metrics:  # envs with a success flag (the installation env)
             success.append((int(step), float(metrics["eval/success_rate"])))
+        if window is not None:
+            window.at(step)
 
     t0 = time.perf_counter()
     params, m = train(env, config, progress_fn=progress)
@@ -267,7 +270,8 @@ def _cpu_per_1k(clock):
     return 1000.0 * (c1 - c0) / max(s1 - s0, 1)
 
 
-def run_brax(env, episode_length, args) -> dict:
+def run_brax(env, episode_length, args, window=None) -> dict:
+    """One run of Brax's SAC; ``window`` as in `run_ours`."""
     from brax.envs.wrappers.training import VmapWrapper
     from brax.training.agents.sac import networks as brax_networks
     from brax.training.agents.sac import train as brax_sac
@@ -295,6 +299,8 @@ def run_brax(env, episode_length, args) -> dict:
             success.append((int(step), float(metrics["eval/episode_success"])))
         if "training/sps" in metrics:
             sps.append(float(metrics["training/sps"]))
+        if window is not None and int(step) > 0:
+            window.at(step)
 
     make_policy, params, _ = brax_sac.train(
         environment=env,
@@ -552,9 +558,11 @@ def _parser() -> argparse.ArgumentParser:
                         "the same episodes with the connector rows in a fixed order (the env "
                         "shuffles them every step): how much of its motion the redraw causes")
     p.add_argument("--trace", metavar="DIR",
-                   help="profile each side's (first) run into DIR/<side> and report kernel "
-                        "launches and kernel time per 1k env steps by HLO module, ours also by "
-                        "named scope of the training chunk (benchmarks/trace_split.py)")
+                   help="profile one chunk of each side's (first) run into DIR/<side>: the "
+                        "first between two progress reports whose epochs all run gradient steps "
+                        "(and the evaluation after it), and report kernel launches and kernel "
+                        "time per 1k env steps by HLO module, ours also by named scope of the "
+                        "training chunk (benchmarks/trace_split.py)")
     return p
 
 
@@ -596,10 +604,20 @@ def main(argv=None):
             for side in sides:
                 run = run_ours if side == "ours" else run_brax
                 traced = args.trace and repeat == 0 and i == 0
-                with trace_split.trace(os.path.join(args.trace, side)) if traced else contextlib.nullcontext():
-                    runs[side].append({**run(env, episode_length, seed_args), "seed": seed})
+                # the first chunk whose epochs all run gradient steps (as `training_rate` counts)
+                window = trace_split.TraceWindow(os.path.join(args.trace, side), max(
+                    args.learning_starts - args.num_envs, 1)) if traced else None
+                with window or contextlib.nullcontext():
+                    kw = {"window": window} if traced else {}
+                    runs[side].append({**run(env, episode_length, seed_args, **kw), "seed": seed})
                 if traced:  # read and saved at once: a job cut short in the other side keeps it
-                    results.setdefault("trace", {})[side] = _trace_side(env, episode_length, seed_args, side)
+                    if window.window is None:
+                        raise SystemExit(
+                            f"--trace: {side}'s run had no progress report after --learning-starts "
+                            f"{args.learning_starts} with another after it, so no chunk of training "
+                            f"epochs was traced; raise --num-evals or --steps")
+                    results.setdefault("trace", {})[side] = _trace_side(
+                        env, episode_length, seed_args, side, window.window)
                 r = runs[side][-1]  # progress, so a run cut short still tells what it measured
                 print(f"[{side} seed {seed} run {repeat + 1}/{args.repeats}] "
                       f"{r['steps_per_second']:.0f} env steps/s, final eval {r['final_eval_return']:.1f}",
@@ -785,15 +803,22 @@ def _with_seed(args, seed: int) -> argparse.Namespace:
     return argparse.Namespace(**{**vars(args), "seed": seed})
 
 
-def _trace_side(env, episode_length, args, side) -> dict:
-    """Kernel launches / ms per 1k env steps of ``side``'s traced run (just ended), by HLO
-    module (the three costliest printed), and ours by named scope of its training chunk (each
-    scope's costliest ops too). Next to the trace it writes ``ops.json.gz``
+def _trace_side(env, episode_length, args, side, window) -> dict:
+    """Kernel launches / ms per 1k env steps of ``side``'s traced window (``(first, last)``
+    env step of its run, just ended: one chunk of training epochs and the evaluation after
+    it), by HLO module (the three costliest printed), and ours by named scope of its training
+    chunk (each scope's costliest ops too). Next to the trace it writes ``ops.json.gz``
     (`trace_split.op_table`) and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the
-    split again without the trace, which on a GPU is hundreds of MB."""
-    def per_1k(row):  # a run's launches / kernel ms -> per 1,000 env steps
-        return {"launches_per_1k": row["launches"] * 1000.0 / args.steps,
-                "kernel_ms_per_1k": row["kernel_ms"] * 1000.0 / args.steps}
+    split again without the trace, which on a GPU is hundreds of MB. On a GPU, XLA runs runs
+    of kernels as command buffers (CUDA graphs) whose kernels the trace names after the
+    buffer (``command_buffer_609``), which the HLO text does not hold, so they count as
+    ``other``; under ``XLA_FLAGS=--xla_gpu_enable_command_buffer=`` (none) every kernel keeps
+    its op's name, at the cost of the launches the graphs save."""
+    steps = window[1] - window[0]
+
+    def per_1k(row):  # the window's launches / kernel ms -> per 1,000 env steps
+        return {"launches_per_1k": row["launches"] * 1000.0 / steps,
+                "kernel_ms_per_1k": row["kernel_ms"] * 1000.0 / steps}
 
     events, path = trace_split.load_events(os.path.join(args.trace, side))
     table = trace_split.op_table(events)  # everything below reads it, not the events again
@@ -803,9 +828,10 @@ def _trace_side(env, episode_length, args, side) -> dict:
     total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
     # everything the device streams ran, named or not, per 1k env steps (the traced run
     # includes its compile, so there is no idle time per step)
-    dev = trace_split.device_activity(events, args.steps / 1000.0, None)
-    report = {"trace": path, "total": total, "modules": mods, "device": dev}
-    print(f"trace {side}: {total['launches_per_1k']:.0f} kernel launches and "
+    dev = trace_split.device_activity(events, steps / 1000.0, None)
+    report = {"trace": path, "window": list(window), "total": total, "modules": mods, "device": dev}
+    print(f"trace {side}, env steps {window[0]:,}-{window[1]:,}: "
+          f"{total['launches_per_1k']:.0f} kernel launches and "
           f"{total['kernel_ms_per_1k']:.1f} kernel ms per 1k env steps; costliest modules: "
           + ", ".join(f"{m} {r['kernel_ms_per_1k']:.1f} ms / {r['launches_per_1k']:.0f}"
                       for m, r in list(mods.items())[:3]))
@@ -825,7 +851,7 @@ def _trace_side(env, episode_length, args, side) -> dict:
             with gzip.open(os.path.join(args.trace, side, f"{module}.hlo.txt.gz"), "wt") as f:
                 f.write(text)
             split = trace_split.scope_table_of(table[module], trace_split.op_scopes(text, EPOCH_SCOPES), 1, 0.0)
-            rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / args.steps] for op, ms in r["top_ops"]]}
+            rows = {k: {**per_1k(r), "top_ops": [[op, ms * 1000.0 / steps] for op, ms in r["top_ops"]]}
                     for k, r in split["scopes"].items()}
             report.setdefault("chunk_scopes", {})[module] = rows
             print(f"  {module} by scope, kernel ms / launches per 1k env steps: " + ", ".join(

@@ -229,15 +229,64 @@ def top_ops(op_ms, scope: str, n: int = 8) -> list:
     return [[name, t] for name, t in rows[:n]]
 
 
+def _options():
+    import jax
+
+    options = jax.profiler.ProfileOptions()
+    options.python_tracer_level = 0
+    return options
+
+
 def trace(out_dir: str):
     """``jax.profiler.trace`` into ``out_dir`` with a Perfetto JSON and without the Python
     tracer (its events of tracing and compiling fill the JSON's 1M-event cap before the
     program's ops)."""
     import jax
 
-    options = jax.profiler.ProfileOptions()
-    options.python_tracer_level = 0
-    return jax.profiler.trace(out_dir, create_perfetto_trace=True, profiler_options=options)
+    return jax.profiler.trace(out_dir, create_perfetto_trace=True, profiler_options=_options())
+
+
+class TraceWindow:
+    """Profile one stretch of a training run between two of its progress reports, as `trace`
+    does a whole block: call ``at(step)`` from the run's progress callback. The profiler
+    starts at the first report at or after ``start_step`` and stops at the next, so the
+    window holds the chunk of epochs between them (and the evaluation before that report, a
+    module of its own), not the run's compile, first evaluations or prefill epochs. A whole
+    traced run of the installation env (16,384 env steps, four evaluations) filled the
+    profiler's 2,097,152 activity events on an H200 and dropped the rest (mostly the later,
+    gradient-step epochs); one chunk does not. ``window`` is ``(first, last)`` env step, or
+    None while the profiler never ran; leaving the ``with`` block stops a running one."""
+
+    def __init__(self, out_dir: str, start_step: int):
+        self.out_dir, self.start_step = out_dir, start_step
+        self.first = self.last = None
+
+    @property
+    def window(self):
+        return None if self.last is None else (self.first, self.last)
+
+    def at(self, step) -> None:
+        import jax
+
+        step = int(step)
+        if self.first is None and step >= self.start_step:
+            jax.profiler.start_trace(self.out_dir, create_perfetto_trace=True,
+                                     profiler_options=_options())
+            self.first = step
+        elif self.first is not None and self.last is None and step > self.first:
+            jax.profiler.stop_trace()
+            self.last = step
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.first is not None and self.last is None:  # the run ended (or failed) inside it
+            import jax
+
+            jax.profiler.stop_trace()
+            self.first = None  # no window: a partial chunk is not a chunk
+        return False
 
 
 def load_events(out_dir: str) -> tuple[list, str]:

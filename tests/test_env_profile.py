@@ -163,3 +163,24 @@ def test_device_activity_counts_every_device_event_once_in_the_busy_union():
         "idle 0.04 ms" in trace_split.describe_device(got)
     once = trace_split.device_activity(events, calls=1, wall_s=None)  # the copies by name too
     assert trace_split.describe_device(once).endswith("memcpy 1 (0.00 ms); Memcpy DtoH 1")
+
+
+def test_trace_window_profiles_from_the_first_report_at_its_step_to_the_next(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(jax.profiler, "start_trace", lambda d, **k: calls.append(("start", d)))
+    monkeypatch.setattr(jax.profiler, "stop_trace", lambda: calls.append(("stop",)))
+    with trace_split.TraceWindow(str(tmp_path), start_step=10) as w:
+        for step in (0, 8, 16, 24, 32):
+            w.at(step)
+    assert calls == [("start", str(tmp_path)), ("stop",)] and w.window == (16, 24)
+    calls.clear()
+    with pytest.raises(RuntimeError):  # a run that fails inside the window stops the profiler
+        with trace_split.TraceWindow(str(tmp_path), start_step=10) as w:
+            w.at(16)
+            raise RuntimeError("cut off")
+    assert calls == [("start", str(tmp_path)), ("stop",)] and w.window is None
+    calls.clear()
+    with trace_split.TraceWindow(str(tmp_path), start_step=40) as w:  # never reached
+        for step in (16, 32):
+            w.at(step)
+    assert calls == [] and w.window is None

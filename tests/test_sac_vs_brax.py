@@ -339,7 +339,8 @@ def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monk
     device in the thirty-ninth session) keeps them."""
     trace_split = load("benchmarks/trace_split.py")
 
-    def cut(env, episode_length, args):
+    def cut(env, episode_length, args, window):
+        window.at(48)  # the profiler is running when the device time runs out
         raise RuntimeError("device time ran out")
 
     monkeypatch.setattr(svb, "run_brax", cut)
@@ -349,6 +350,7 @@ def test_trace_keeps_a_sides_split_when_the_other_side_never_ends(tmp_path, monk
                   "--learning-starts", "16", "--num-evals", "2", "--eval-envs", "2", "--hidden", "8",
                   "--trace", str(tmp_path / "trace"), "--out", str(out)])
     report = json.loads(out.read_text())["trace"]["ours"]
+    assert report["window"] == [32, 64]  # the second chunk: its epochs all run gradient steps
     assert report["total"]["launches_per_1k"] > 0 and report["chunk_scopes"]
     split = trace_split.saved_split(str(tmp_path / "trace" / "ours"), svb.EPOCH_SCOPES)
     (module, table), = split.items()  # the training chunk, split again from the saved files
