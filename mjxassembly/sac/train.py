@@ -910,11 +910,13 @@ class Trainer:
             keys = jax.random.split(key_steps, c.grad_updates_per_step)
 
             def step(inner, inputs):  # metrics summed in the carry: nothing stacked per step
-                carry, total = self._gradient_step(inner[0], inputs)
-                return (carry, jax.tree.map(jnp.add, inner[1], total)), None
+                carry, m = self._gradient_step(inner[0], inputs)
+                # as one vector: one add per step, not one kernel per metric (GPU trace)
+                return (carry, inner[1] + jnp.stack([m[k] for k in _UPDATE_METRICS])), None
 
-            zeros = {k: jnp.zeros((), jnp.float32) for k in _UPDATE_METRICS}
+            zeros = jnp.zeros((len(_UPDATE_METRICS),), jnp.float32)
             (carry, total), _ = jax.lax.scan(step, (carry, zeros), (batches, keys))
+            total = dict(zip(_UPDATE_METRICS, total))
             # a sum is non-finite where any of its terms is (or where it overflows float32)
             finite = (jnp.isfinite(total["critic_loss"]) & jnp.isfinite(total["actor_loss"])
                       & jnp.isfinite(total["alpha_loss"]))
