@@ -256,10 +256,16 @@ def run_ours(env, episode_length, args, window=None) -> dict:
 
 def _report(side: str, step, t0: float, metrics) -> None:
     """One line per progress report on stderr: where a run's wall time goes (compile,
-    evaluations, epochs) shows even when a job is cut off before its summary."""
+    evaluations, epochs) and what each evaluation scored (return; success where the env has
+    it) show even when a job is cut off before its summary (a 1M-step run on the H200 in the
+    forty-first session: its returns came back, its success rates did not)."""
     ret = metrics.get("eval/episode_reward")
+    # the evaluation's success rate (ours' key; Brax's mean of the env's success flag)
+    success = metrics.get("eval/success_rate", metrics.get("eval/episode_success"))
     print(f"  [{side}] env step {int(step):,} at {time.perf_counter() - t0:.0f} s"
-          + (f", eval return {float(ret):.1f}" if ret is not None else ""), file=sys.stderr, flush=True)
+          + (f", eval return {float(ret):.1f}" if ret is not None else "")
+          + (f", success {float(success):.2f}" if success is not None else ""),
+          file=sys.stderr, flush=True)
 
 
 def _cpu_per_1k(clock):

@@ -138,7 +138,7 @@ def test_merge_refuses_ours_timed_with_its_prefill_epochs(tmp_path):
         svb.merge([old, brax])
 
 
-def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_flag():
+def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_flag(capsys):
     """Where the env has a ``success`` metric (1 at a successful last step), ours logs
     ``eval/success_rate`` and Brax's evaluator the sum of the flag over each episode's steps;
     both are read as the share of evaluation episodes that succeeded. Every 3-step episode of
@@ -173,6 +173,10 @@ def test_both_sides_report_the_evaluation_success_rate_of_an_env_with_a_success_
         outcomes = result["outcomes"]
         assert outcomes["episodes"] == 4 and outcomes["length_mean"] == 3.0, run.__name__
         assert outcomes["ends"]["success"] == 1.0, (run.__name__, outcomes)
+        # and each progress line on stderr carries it, for a run cut off before its summary
+        side = run.__name__.split("_")[1]
+        lines = [l for l in capsys.readouterr().err.splitlines() if l.startswith(f"  [{side}] env step 256 ")]
+        assert lines and lines[-1].endswith("success 1.00"), lines
         assert 0 < outcomes["abs_action_mean"] <= 1
 
 
