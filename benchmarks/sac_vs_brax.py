@@ -815,9 +815,9 @@ def _trace_side(env, episode_length, args, side, window) -> dict:
     it), by HLO module (the three costliest printed), and ours by named scope of its training
     chunk (each scope's costliest ops too). Next to the trace it writes ``ops.json.gz``
     (`trace_split.op_table`) and, for ours, each chunk module's ``<module>.hlo.txt.gz``: the
-    split again without the trace, which on a GPU is hundreds of MB. On a GPU, XLA runs runs
-    of kernels as command buffers (CUDA graphs) whose kernels the trace names after the
-    buffer (``command_buffer_609``), which the HLO text does not hold, so they count as
+    split again without the trace, which on a GPU is hundreds of MB. On a GPU, XLA launches
+    sequences of kernels as command buffers (CUDA graphs), whose kernels the trace names after
+    the buffer (``command_buffer_609``), which the HLO text does not hold, so they count as
     ``other``; under ``XLA_FLAGS=--xla_gpu_enable_command_buffer=`` (none) every kernel keeps
     its op's name, at the cost of the launches the graphs save."""
     steps = window[1] - window[0]
@@ -832,8 +832,8 @@ def _trace_side(env, episode_length, args, side, window) -> dict:
         json.dump(table, f)
     mods = {m: per_1k(r) for m, r in trace_split.modules(table).items()}
     total = {k: sum(r[k] for r in mods.values()) for k in ("launches_per_1k", "kernel_ms_per_1k")}
-    # everything the device streams ran, named or not, per 1k env steps (the traced run
-    # includes its compile, so there is no idle time per step)
+    # everything the device streams ran, named or not, per 1k env steps (no wall time: the
+    # window's host work, its evaluation's included, is not a training step's)
     dev = trace_split.device_activity(events, steps / 1000.0, None)
     report = {"trace": path, "window": list(window), "total": total, "modules": mods, "device": dev}
     print(f"trace {side}, env steps {window[0]:,}-{window[1]:,}: "
