@@ -843,6 +843,13 @@ def _trace_side(env, episode_length, args, side, window) -> dict:
                       for m, r in list(mods.items())[:3]))
     if dev is not None:
         print("  " + trace_split.describe_device(dev, "1k env steps"))
+    # per epoch of the window (every epoch runs --grad-updates gradient steps)
+    buffers = trace_split.command_buffers(table, steps / args.num_envs)
+    if buffers:
+        report["command_buffers_per_epoch"] = buffers
+        module = max(buffers, key=lambda m: sum(r[2] for r in buffers[m]))
+        print(f"  {module}'s command buffers per epoch (kernels, ms; {args.grad_updates} gradient "
+              "steps an epoch): " + ", ".join(f"{b} {n:.0f}, {t:.2f}" for b, n, t in buffers[module][:4]))
     if side == "ours":
         trainer = get_trainer(env, _our_config(env, episode_length, args))
         # Chunks of different lengths share the module name (and their ops' names), so

@@ -348,3 +348,17 @@ def modules(table: dict[str, dict[str, list]]) -> dict[str, dict]:
     out = {m: {"launches": sum(n for n, _ in ops.values()), "kernel_ms": sum(t for _, t in ops.values())}
            for m, ops in table.items()}
     return dict(sorted(out.items(), key=lambda kv: -kv[1]["kernel_ms"]))
+
+
+def command_buffers(table: dict[str, dict[str, list]], calls: float) -> dict[str, list]:
+    """``{module: [[buffer, kernel launches, kernel ms], ...]}`` per ``calls`` (e.g. epochs),
+    costliest first, of the command buffers (CUDA graphs) in an `op_table`. XLA:GPU builds them
+    after the HLO that ``compiled.as_text()`` prints, so `op_scopes` cannot place them; their
+    launches per call say what they hold (the H200 trace of the forty-first session: ours' 32
+    gradient steps of an epoch were one buffer of 82 kernels a step)."""
+    out = {}
+    for module, ops in table.items():
+        rows = [[op, n / calls, t / calls] for op, (n, t) in ops.items() if op.startswith("command_buffer")]
+        if rows:
+            out[module] = sorted(rows, key=lambda r: -r[2])
+    return out

@@ -184,3 +184,10 @@ def test_trace_window_profiles_from_the_first_report_at_its_step_to_the_next(tmp
         for step in (16, 32):
             w.at(step)
     assert calls == [] and w.window is None
+
+
+def test_command_buffers_are_listed_per_call_costliest_first():
+    table = {"jit__chunk": {"command_buffer_1": [64, 2.0], "fusion.3": [8, 9.0], "command_buffer_2": [8, 4.0]},
+             "jit__evaluate": {"fusion.1": [4, 1.0]}}
+    assert trace_split.command_buffers(table, 4) == {
+        "jit__chunk": [["command_buffer_2", 2.0, 1.0], ["command_buffer_1", 16.0, 0.5]]}
