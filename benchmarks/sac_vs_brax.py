@@ -305,7 +305,7 @@ def run_brax(env, episode_length, args, window=None) -> dict:
             success.append((int(step), float(metrics["eval/episode_success"])))
         if "training/sps" in metrics:
             sps.append(float(metrics["training/sps"]))
-        if window is not None and int(step) > 0:
+        if window is not None:
             window.at(step)
 
     make_policy, params, _ = brax_sac.train(
@@ -614,8 +614,7 @@ def main(argv=None):
                 window = trace_split.TraceWindow(os.path.join(args.trace, side), max(
                     args.learning_starts - args.num_envs, 1)) if traced else None
                 with window or contextlib.nullcontext():
-                    kw = {"window": window} if traced else {}
-                    runs[side].append({**run(env, episode_length, seed_args, **kw), "seed": seed})
+                    runs[side].append({**run(env, episode_length, seed_args, window=window), "seed": seed})
                 if traced:  # read and saved at once: a job cut short in the other side keeps it
                     if window.window is None:
                         raise SystemExit(

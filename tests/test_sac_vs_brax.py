@@ -189,7 +189,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     out = tmp_path / "r.json"
 
     def fake(side, returns, successes):
-        def run(env, episode_length, args):
+        def run(env, episode_length, args, window):
             calls.append((side, args.seed))
             partial = json.loads(out.read_text())["partial_runs"] if out.exists() else {}
             saved.append(sum(len(r) for r in partial.values()))
@@ -252,7 +252,7 @@ def test_zero_action_baseline_scores_a_policy_that_never_acts(monkeypatch, capsy
     assert got["return_std"] == pytest.approx(2 * u.std(), rel=1e-4)
     assert got["success"] == pytest.approx((u < 0.5).mean()) and 0 < got["success"] < 1
     # main reports it next to the runs (here a stand-in for ours on Pendulum, no success flag)
-    monkeypatch.setattr(svb, "run_ours", lambda env, episode_length, args: {
+    monkeypatch.setattr(svb, "run_ours", lambda env, episode_length, args, window: {
         "steps_per_second": 1.0, "steps_per_second_all_chunks": 1.0, "cpu_seconds_per_1k_steps": 1.0,
         "final_eval_return": 0.0, "curve": [[64, 0.0]], "success_curve": None})
     result = svb.main(["--only", "ours", "--steps", "64", "--learning-starts", "8", "--eval-envs", "3",
