@@ -43,7 +43,8 @@ and summarises each side's learning over the runs: the final evaluation return's
 and, on the installation env, the final evaluation success, how many runs had a successful
 evaluation episode at all, how many learned the stage (an evaluation with at least half its
 episodes successful; evaluations after env step 0 only, as Brax also scores its untrained
-policy) and Fisher's exact test of the two sides' learned counts. ``--zero-action-baseline``
+policy), the env step of each run's first such evaluation and Fisher's exact test of the two
+sides' learned counts. ``--zero-action-baseline``
 adds what a policy that never acts scores on fresh episodes, the level of nothing learned.
 ``--outcomes`` plays each run's final deterministic policy (and, with the baseline, the
 zero-action one) on the same fresh episodes and reports how they end (success, collision, cup
@@ -404,7 +405,9 @@ def summarize(results: dict, runs: dict) -> dict:
                   + ("" if "final_success_mean" not in learning else
                      f", final eval success {learning['final_success_mean']:.2f}, "
                      f"runs with a successful eval episode {learning['runs_with_success']}, "
-                     f"runs that learned {learning['runs_learned']}"))
+                     f"runs that learned {learning['runs_learned']} (first at env step "
+                     + ", ".join("-" if at is None else f"{at:,}" for at in learning["learned_at"])
+                     + ")"))
     if len(sides) == 2:
         ours, brax = results["ours"], results["brax"]
         results["speedup_best_steps_per_second"] = ours["steps_per_second_best"] / brax["steps_per_second_best"]
@@ -431,8 +434,9 @@ LEARNED_SUCCESS = 0.5
 def learning_summary(side_runs) -> dict:
     """Learning over one side's runs (seeds, repeats): the final evaluation return's mean and
     std (population) and, where the env has a success flag, the final evaluation success's mean,
-    how many runs had any evaluation with a successful episode and how many learned (an
-    evaluation with at least `LEARNED_SUCCESS`). Both count only evaluations after env step 0:
+    how many runs had any evaluation with a successful episode, how many learned (an
+    evaluation with at least `LEARNED_SUCCESS`) and at which env step each first did
+    (``learned_at``, None where it did not). All count only evaluations after env step 0:
     Brax also evaluates its untrained policy, which on the installation stage can succeed
     (8 of 16 episodes on a CPU seed) without anything learned."""
     final = np.array([r["final_eval_return"] for r in side_runs], float)
@@ -444,6 +448,9 @@ def learning_summary(side_runs) -> dict:
         trained = [[v for step, v in c if step > 0] for c in curves]
         out["runs_with_success"] = sum(any(v > 0 for v in c) for c in trained)
         out["runs_learned"] = sum(any(v >= LEARNED_SUCCESS for v in c) for c in trained)
+        # how soon: each run's first such evaluation (env steps), None where it did not learn
+        out["learned_at"] = [next((step for step, v in c if step > 0 and v >= LEARNED_SUCCESS), None)
+                             for c in curves]
     return out
 
 

@@ -184,7 +184,8 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     """``--seed 0 1 2``: every seed trains each side once (with that seed), the runs carry
     their seed, each run is in ``--out`` before the next starts (a job cut short keeps it), and
     each side's learning is summarised over them (mean and population std of the final return;
-    the final success's mean and the runs with any successful evaluation)."""
+    the final success's mean, the runs with any successful evaluation and where each first
+    learned)."""
     calls, saved = [], []
     out = tmp_path / "r.json"
 
@@ -221,6 +222,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     assert (brax["final_success_mean"], brax["runs_with_success"]) == (pytest.approx(0.25 / 3), 1)
     # learned: an evaluation at >= half success (ours' seed 1 at exactly 0.5 counts, Brax's 0.25 not)
     assert (ours["runs_learned"], brax["runs_learned"]) == (2, 0)
+    assert (ours["learned_at"], brax["learned_at"]) == ([None, 32, 64], [None, None, None])
     assert result["learned_fisher_p"] == pytest.approx(0.4)  # 2 of 3 against 0 of 3
     # the final policies' outcomes pooled over the side's runs (seed 2's ended in success)
     assert result["ours"]["outcomes"]["ends"] == {"success": pytest.approx(1 / 3), "timeout": pytest.approx(2 / 3)}
@@ -229,7 +231,7 @@ def test_each_seed_runs_both_sides_and_the_learning_is_summarised_over_seeds(tmp
     assert "final policies (3 runs), 12 episodes: return 3.0, length 10.0, mean |a| 0.10; ends success 0.33" in printed
     assert "the same, connector rows in a fixed order (3 runs), 12 episodes: return 2.0" in printed
     assert result["ours"]["outcomes_fixed_order"]["return_mean"] == 2.0
-    assert "runs with a successful eval episode 2, runs that learned 2" in printed
+    assert "runs with a successful eval episode 2, runs that learned 2 (first at env step -, 32, 64)" in printed
     assert "ours 2 of 3, brax 0 of 3, Fisher's exact test two-sided p = 0.40" in printed
 
 
