@@ -168,6 +168,9 @@ def _env(name: str, success_scale: float = 1.0, connector_order: str = "shuffle"
 
 
 def _our_config(env, episode_length, args) -> SACConfig:
+    # one evaluation per chunk: the interval is the chunk's env steps, so it is reached at every
+    # report also where --steps / --num-envs does not divide by --num-evals
+    chunk = max(1, -(-args.steps // args.num_envs) // args.num_evals)
     return SACConfig(
         num_envs=args.num_envs,
         num_timesteps=args.steps,
@@ -182,8 +185,8 @@ def _our_config(env, episode_length, args) -> SACConfig:
         learning_starts=args.learning_starts,
         grad_updates_per_step=args.grad_updates,
         episode_length=episode_length,
-        epochs_per_chunk=max(1, -(-args.steps // args.num_envs) // args.num_evals),
-        eval_interval=args.steps // args.num_evals,
+        epochs_per_chunk=chunk,
+        eval_interval=chunk * args.num_envs,
         num_eval_envs=args.eval_envs,
         obs_dtype=args.obs_dtype,
         seed=args.seed,

@@ -403,3 +403,17 @@ def test_success_scale_and_connector_order_reach_the_env_of_both_sides_and_bad_v
             svb.main(bad)
         assert e.value.code == 2
     assert "--outcomes-fixed-order goes with --outcomes on the installation env" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("steps, num_envs, evals", [(4000, 4, 4), (1_000_000, 8, 16), (1000, 3, 7)])
+def test_ours_evaluates_at_every_report(steps, num_envs, evals):
+    """The interval is one chunk's env steps, so each of the --num-evals reports evaluates, also
+    where the steps do not divide (1M over 8 envs and 16 evaluations: chunks of 62,496 env steps,
+    where an interval of 62,500 skipped every other report)."""
+    args = svb._parser().parse_args(["--steps", str(steps), "--num-envs", str(num_envs),
+                                     "--num-evals", str(evals)])
+    args.seed = 0  # main hands each run one seed of the list
+    config = svb._our_config(ScriptedEnv(), 100, args)
+    chunk_steps = config.epochs_per_chunk * num_envs
+    assert config.eval_interval == chunk_steps
+    assert steps // chunk_steps >= evals  # --num-evals reports (or more) before the end
