@@ -37,6 +37,13 @@ OBS, ACT = 234, 6
 """The installation env's observation and action sizes (`InstallationEnv`)."""
 
 
+def _draw(key, n: int):
+    """``n`` rows of random (observation, action, reward), the same for both sides; the next
+    observation reuses the observation (what is written, not its values, is timed)."""
+    o, a, r = jax.random.split(key, 3)
+    return jax.random.normal(o, (n, OBS)), jax.random.uniform(a, (n, ACT)), jax.random.normal(r, (n,))
+
+
 def _ours(capacity: int, full: bool):
     """(state, insert) of our ring buffer, half full or full."""
     state = replay.init(capacity, OBS, ACT)
@@ -45,10 +52,9 @@ def _ours(capacity: int, full: bool):
                           size=jnp.asarray(filled, jnp.int32))
 
     def rows(key, n):
-        o, a, r = jax.random.split(key, 3)
-        return replay.Transition(obs=jax.random.normal(o, (n, OBS)), action=jax.random.uniform(a, (n, ACT)),
-                                 reward=jax.random.normal(r, (n,)), discount=jnp.ones((n,)),
-                                 weight=jnp.ones((n,)), next_obs=jax.random.normal(o, (n, OBS)))
+        obs, action, reward = _draw(key, n)
+        return replay.Transition(obs=obs, action=action, reward=reward, discount=jnp.ones((n,)),
+                                 weight=jnp.ones((n,)), next_obs=obs)
 
     return state, lambda s, key, n: replay.insert(s, rows(key, n))
 
@@ -59,10 +65,9 @@ def _brax(capacity: int, full: bool):
     from brax.training.types import Transition
 
     def rows(key, n):
-        o, a, r = jax.random.split(key, 3)
-        return Transition(observation=jax.random.normal(o, (n, OBS)), action=jax.random.uniform(a, (n, ACT)),
-                          reward=jax.random.normal(r, (n,)), discount=jnp.ones((n,)),
-                          next_observation=jax.random.normal(o, (n, OBS)),
+        obs, action, reward = _draw(key, n)
+        return Transition(observation=obs, action=action, reward=reward, discount=jnp.ones((n,)),
+                          next_observation=obs,
                           extras={"state_extras": {"truncation": jnp.zeros((n,))}, "policy_extras": {}})
 
     dummy = jax.tree.map(lambda x: x[0], rows(jax.random.PRNGKey(0), 1))
